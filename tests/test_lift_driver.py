@@ -114,7 +114,7 @@ def test_commands_before_the_handshake_raise_a_clear_error(cfg: LiftConfig) -> N
 def test_missing_port_is_a_clear_error_and_no_crash(cfg: LiftConfig) -> None:
     from dataclasses import replace
 
-    from yor_host.clock import RealClock
+    from yor_host.core.clock import RealClock
     from yor_host.hal.lift import LiftDriver
 
     drv = LiftDriver(replace(cfg, port="/dev/does-not-exist-yor", handshake_timeout_s=0.2))

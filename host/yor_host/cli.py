@@ -294,7 +294,7 @@ def _status_text(o: dict[str, Any]) -> str:
 def cmd_lift(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from yor_host.clock import RealClock
+    from yor_host.core.clock import RealClock
     from yor_host.hal.lift import LiftDriver, LiftError
     from yor_host.safety.lift import LiftCommand
     from yor_host.safety.session import SupervisedLift

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-if str(REPO) not in sys.path:  # a plain checkout: hil_sim is not installed
-    sys.path.insert(0, str(REPO))
+if str(REPO / "sim") not in sys.path:  # a plain checkout: hil_sim is not installed
+    sys.path.insert(0, str(REPO / "sim"))
 
 pytest.importorskip("serial")
 pico = pytest.importorskip("hil_sim.pico")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-MP_DIR = Path(__file__).resolve().parents[2] / "hil_sim" / "mp"
+MP_DIR = Path(__file__).resolve().parents[2] / "sim" / "hil_sim" / "mp"
 sys.path.insert(0, str(MP_DIR))
 
 import lift_plant  # noqa: E402

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from hil_sim.pico import EmulatedPico
-from yor_host.clock import RealClock
+from yor_host.core.clock import RealClock
 from yor_host.config import load_config
 from yor_host.hal.lift import LiftClient, LiftDriver
 from yor_host.safety.lift import LiftCommand

@@ -31,7 +31,7 @@ from typing import Any, Final
 
 import can
 
-from yor_host.clock import RealClock
+from yor_host.core.clock import RealClock
 from yor_host.hal import spark_frames as sf
 from yor_host.hal.spark import Clock, SparkBus, SparkController, read_pair_frame
 from yor_host.hal.swerve_config import FEEDBACK_STATUS, Role, SwerveConfig
