@@ -50,7 +50,7 @@ from yor_host.arm.ik import ArmIK, IKTarget
 from yor_host.arm.model import YorModel
 from yor_host.arm.stiffness import StiffnessGains, stiffness_command
 from yor_host.arm.trajectory import JointTrajectory
-from yor_host.safety.limits import JointLimits
+from yor_host.config.arms import JointLimits
 
 DT = 0.005
 GAINS = StiffnessGains(np.array([20.0, 30.0, 25.0, 10.0, 10.0, 5.0]),
@@ -259,8 +259,7 @@ def supervised_step(iterations: int, transport: bool = True
     import logging
 
     from hil_sim.arms_demo import ArmsSim
-    from yor_host.safety.arm import ArmCommand
-    from yor_host.safety.supervisor import Source
+    from yor_host.commands import ArmCommand, Source
 
     logging.getLogger("yor_host.safety").setLevel(logging.ERROR)
     sim = ArmsSim()

@@ -27,12 +27,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_kinematics import draw_inputs, kinematics_tick, measure
 
+from yor_host.commands import Source
 from yor_host.config import load_config
 from yor_host.hal import spark_frames as sf
 from yor_host.hal.swerve import SwerveDriver
 from yor_host.hal.swerve_config import load_swerve_config
-from yor_host.safety.base import BaseCommand, BaseSubsystem
-from yor_host.safety.supervisor import Source, Supervisor, SupervisorConfig
+from yor_host.kinematics.swerve import ChassisSpeeds
+from yor_host.safety.base import BaseSubsystem
+from yor_host.safety.supervisor import Supervisor, SupervisorConfig
 
 _chan = itertools.count()
 
@@ -87,7 +89,7 @@ def main() -> int:
     sup = Supervisor([sub], SupervisorConfig(control_period_s=cfg.base.control_period_s))
     # The supervisor needs fresh feedback to stay enabled; the benchmark measures the decision
     # path, so it feeds the watchdog the way the driver's status frames would.
-    from yor_host.safety.supervisor import Feedback
+    from yor_host.commands import Feedback
 
     def feed(now: float) -> None:
         for dev in sub.devices:
@@ -100,7 +102,7 @@ def main() -> int:
         now = 0.01 * (i + 1)
         speeds, _ = inputs[i % n]
         feed(now)
-        sup.submit(Source.TELEOP, "base", BaseCommand(speeds.vx_mps, speeds.vy_mps,
+        sup.submit(Source.TELEOP, "base", ChassisSpeeds(speeds.vx_mps, speeds.vy_mps,
                                                       speeds.omega_radps), now)
         sup.step(now)
         if i % 64 == 0:

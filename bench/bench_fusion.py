@@ -25,9 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from timing import summarize
 
+from yor_host.kinematics.se2 import SE2, Twist2d
 from yor_host.nav.fusion import FusionParams, PoseFusion
-from yor_host.nav.kinematics import Twist2d
-from yor_host.nav.odometry import SE2
 
 ODOM_HZ = 100.0
 SLAM_HZ = 120.0

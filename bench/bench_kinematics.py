@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from timing import measure
 
-from yor_host.nav.kinematics import (
+from yor_host.kinematics.swerve import (
     ChassisSpeeds,
     ModuleState,
     SwerveKinematics,

@@ -2,6 +2,7 @@
 
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 from hypothesis import settings
@@ -10,6 +11,10 @@ REPO = Path(__file__).resolve().parent.parent
 
 # "ci" replays the same examples on every run (derandomized) and prints the blob needed to
 # reproduce a failure; "dev" keeps hypothesis' random exploration. CI sets the CI variable.
+# The robot's configuration directory (~/.config/yor) overrides shipped files: the suite runs
+# against an empty one, so a developer's own robot.toml never changes what the tests see.
+os.environ.setdefault("YOR_CONFIG_DIR", tempfile.mkdtemp(prefix="yor-test-config-"))
+
 settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
 settings.register_profile("dev", deadline=None)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")

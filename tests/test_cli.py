@@ -48,14 +48,24 @@ def test_bad_config_is_a_clear_error_naming_the_key(tmp_path: Path) -> None:
     bad.write_text(text)
     r = yor("demo", "lift", "--json", "--config", str(bad))
     assert r.returncode == 2
-    assert "lift.speed_max_mm_s" in json.loads(r.stdout)["error"]
+    err = json.loads(r.stdout)["error"]
+    assert err.startswith("configuration: ") and "lift.speed_max_mm_s" in err
 
 
 def test_move_outside_the_operating_range_is_refused_without_a_port() -> None:
     r = yor("lift", "move", "--to", "0.2", "--port", "/dev/does-not-exist", "--json")
     assert r.returncode == 1
-    err = json.loads(r.stdout)["error"]
-    assert "operating range" in err and "height_m = 0.2" in err
+    obj = json.loads(r.stdout)
+    assert obj == {"ok": False, "action": "move", "error": obj["error"]}
+    assert "operating range" in obj["error"] and "height_m = 0.2" in obj["error"]
+    assert r.stderr.strip().endswith(f"yor: error: {obj['error']}")
+
+
+def test_move_without_a_target_is_a_usage_error() -> None:
+    r = yor("lift", "move", "--port", "/dev/does-not-exist", "--json")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.startswith("usage: yor ")
+    assert r.stderr.strip().endswith("yor: error: lift move needs --to METRES")
 
 
 def test_flash_command_deploys_to_the_emulated_pico(tmp_path: Path) -> None:
@@ -87,7 +97,9 @@ def test_faults_table_and_json() -> None:
 def test_swerve_verify_names_a_bad_bus_url() -> None:
     r = yor("swerve", "verify", "--bus", "socketcand://10.0.0.5:29536/swerve", "--json")
     assert r.returncode == 1
-    assert "10.0.0.5" in json.loads(r.stdout)["error"]
+    obj = json.loads(r.stdout)
+    assert not obj["ok"] and obj["action"] == "verify" and "10.0.0.5" in obj["error"]
+    assert "Traceback" not in r.stderr
 
 
 def test_demo_base_reports_odometry_speed_and_bus_load() -> None:

@@ -9,18 +9,20 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from yor_host import config as cfgmod
 from yor_host.config import (
-    ConfigError,
     LiftConfig,
     RobotConfig,
+    ceilings,
     default_config_path,
     load_config,
     load_config_text,
+    schema,
     to_dict,
     with_overrides,
 )
-from yor_host.safety import ceilings
+from yor_host.config import nav as cfgnav
+from yor_host.core import resources
+from yor_host.core.errors import ConfigError, ResourceNotFoundError
 
 REPO = Path(__file__).resolve().parent.parent
 SHIPPED = REPO / "config" / "robot.toml"
@@ -110,9 +112,11 @@ def test_ints_stay_ints_and_floats_become_floats() -> None:
 # -- finding the file --------------------------------------------------------------------------
 
 
-def test_default_path_is_the_checkout_file(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_default_path_is_the_shipped_file(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("YOR_CONFIG", raising=False)
-    assert default_config_path() == SHIPPED.resolve()
+    path = default_config_path()
+    assert path.parts[-3:] == ("yor_host", "data", "robot.toml")
+    assert path.resolve() == SHIPPED.resolve()  # in a checkout, config/robot.toml
     assert load_config().lift == BASE.lift
 
 
@@ -126,10 +130,35 @@ def test_env_var_names_the_file(monkeypatch: pytest.MonkeyPatch, tmp_path: Path)
     assert cfg.source == str(alt)
 
 
-def test_falls_back_to_packaged_copy(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+def test_env_var_naming_a_missing_file_says_so(monkeypatch: pytest.MonkeyPatch,
+                                               tmp_path: Path) -> None:
+    monkeypatch.setenv("YOR_CONFIG", str(tmp_path / "absent.toml"))
+    with pytest.raises(ResourceNotFoundError, match=r"YOR_CONFIG.*absent\.toml"):
+        default_config_path()
+
+
+def test_robot_config_dir_overrides_the_shipped_file(monkeypatch: pytest.MonkeyPatch,
+                                                     tmp_path: Path) -> None:
     monkeypatch.delenv("YOR_CONFIG", raising=False)
-    monkeypatch.setattr(cfgmod, "_CHECKOUT_CONFIG", tmp_path / "absent.toml")
-    assert default_config_path().parts[-3:] == ("yor_host", "data", "robot.toml")
+    monkeypatch.setenv("YOR_CONFIG_DIR", str(tmp_path))
+    assert default_config_path().resolve() == SHIPPED.resolve()  # nothing there yet
+    (tmp_path / "robot.toml").write_text(TEXT.replace('port = "/dev/ttyACM0"',
+                                                      'port = "/dev/ttyACM9"'))
+    assert default_config_path() == tmp_path / "robot.toml"
+    assert load_config().lift.port == "/dev/ttyACM9"
+    # $YOR_CONFIG still wins over the directory.
+    alt = tmp_path / "alt.toml"
+    alt.write_text(TEXT)
+    monkeypatch.setenv("YOR_CONFIG", str(alt))
+    assert default_config_path() == alt
+
+
+def test_config_dir_defaults_to_xdg(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.delenv("YOR_CONFIG_DIR", raising=False)
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path))
+    assert resources.config_dir() == tmp_path / "yor"
+    monkeypatch.delenv("XDG_CONFIG_HOME")
+    assert resources.config_dir() == Path.home() / ".config" / "yor"
 
 
 def test_missing_file_is_a_config_error(tmp_path: Path) -> None:
@@ -430,12 +459,12 @@ def test_config_error_is_a_value_error() -> None:
 # (section, key, spec) for every key of every [nav] sub-table.
 NAV_KEYS = [
     (section, key, spec)
-    for section, (_, table) in cfgmod._NAV_SECTIONS.items()
+    for section, (_, table) in cfgnav.NAV_SECTIONS.items()
     for key, (_, spec) in table.items()
 ]
-NAV_NUMERIC = [(s, k) for s, k, spec in NAV_KEYS if isinstance(spec, cfgmod._Num)]
+NAV_NUMERIC = [(s, k) for s, k, spec in NAV_KEYS if isinstance(spec, schema.Num)]
 NAV_FLOAT = [(s, k) for s, k, spec in NAV_KEYS
-             if isinstance(spec, cfgmod._Num) and not spec.integer]
+             if isinstance(spec, schema.Num) and not spec.integer]
 
 
 def without_nav_line(section: str, key: str) -> str:
@@ -489,8 +518,8 @@ def test_non_finite_nav_values_are_named(key: tuple[str, str], value: float) -> 
        value=st.floats(max_value=-1e-9, allow_nan=False, allow_infinity=False))
 def test_negative_nav_values_are_named(key: tuple[str, str], value: float) -> None:
     section, name = key
-    spec = dict(cfgmod._NAV_SECTIONS[section][1])[name][1]
-    assert isinstance(spec, cfgmod._Num)
+    spec = dict(cfgnav.NAV_SECTIONS[section][1])[name][1]
+    assert isinstance(spec, schema.Num)
     v: object = math.floor(value) if spec.integer else value
     err = error_for({f"nav.{section}.{name}": v})
     assert err.key == f"nav.{section}.{name}"

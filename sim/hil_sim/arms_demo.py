@@ -7,7 +7,7 @@ YOR's MuJoCo world; the host side is what runs on the robot — `PiperDriver` pe
 EE error is measured on the world's true site pose. An unreachable target is refused while the
 arm holds. One arm is pushed at the EE and must yield (compliance) and return. The demo ends with
 the supported shutdown: a disable refused while the arms are not parked, both arms parked on
-their rests (:mod:`yor_host.arm.park`) and disabled, and the EE watched for 5 s after the disable.
+their rests (:mod:`yor_host.safety.park`) and disabled, and the EE watched for 5 s after the disable.
 """
 
 from __future__ import annotations
@@ -21,12 +21,13 @@ import can
 import mujoco
 import numpy as np
 
-from hil_sim.piper_emulator import ArmWorld, EmulatedArms
+from hil_sim.piper import ArmWorld, EmulatedArms
 from yor_host.arm.model import YorModel
 from yor_host.arm.setup import arm_limits, build_arms_host
+from yor_host.commands import ARM_HOLD, ARM_PARK, ArmCommand, Source
 from yor_host.config import RobotConfig, load_config
-from yor_host.safety.arm import ARM_HOLD, ARM_PARK, ArmCommand, require_parkable
-from yor_host.safety.supervisor import CommandError, Source
+from yor_host.core.errors import CommandError
+from yor_host.safety.arm import require_parkable
 
 _chan = itertools.count()
 PERIOD_S = 0.005  # robot.toml's default [arms] control_period_s; ArmsSim.period is the one in use
@@ -97,8 +98,9 @@ class ArmsDemoResult:
 
 
 class ArmsSim:
-    """Both arms in lock-step. ``world_model_path``: the MJCF the emulated world steps (default
-    the project's, which the host side always uses), e.g. one without the park rests."""
+    """Both arms in lock-step. ``world_model_path``: the robot's MJCF the emulated world attaches
+    to its scene (default the host's, which the host side always uses), e.g. one without the park
+    rests."""
 
     def __init__(self, cfg: RobotConfig | None = None,
                  world_model_path: str | None = None) -> None:

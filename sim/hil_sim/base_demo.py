@@ -20,17 +20,19 @@ import can
 
 from hil_sim.spark_emulator import EmulatedBase
 from hil_sim.swerve_plant import SwervePlant
+from yor_host.commands import Source
 from yor_host.config import RobotConfig
 from yor_host.hal import swerve_tools
 from yor_host.hal.canload import frame_bits
 from yor_host.hal.swerve import SwerveDriver
 from yor_host.hal.swerve_config import SwerveConfig, load_swerve_config
 from yor_host.hal.swerve_tools import VerifyReport
-from yor_host.nav.kinematics import SwerveKinematics
-from yor_host.nav.odometry import SE2, SwerveOdometry
-from yor_host.safety.base import BaseCommand, BaseSubsystem
+from yor_host.kinematics.odometry import SwerveOdometry
+from yor_host.kinematics.se2 import SE2
+from yor_host.kinematics.swerve import ChassisSpeeds, SwerveKinematics
+from yor_host.safety.base import BaseSubsystem
 from yor_host.safety.session import supervisor_config
-from yor_host.safety.supervisor import Output, Source, Supervisor
+from yor_host.safety.supervisor import Output, Supervisor
 
 _channels = itertools.count()
 SIDE_M = 1.0
@@ -88,7 +90,7 @@ class BaseSim:
         self.sub.mark_verified(report.ok, "; ".join(report.problems))
         return report
 
-    def step(self, command: BaseCommand | None = None, source: Source = Source.TELEOP) -> Output:
+    def step(self, command: ChassisSpeeds | None = None, source: Source = Source.TELEOP) -> Output:
         self.t += self.period
         self.base.step(self.t)
         if command is not None:
@@ -186,7 +188,7 @@ def _run(sim: BaseSim, cfg: RobotConfig, seed: int, say: Callable[[str], None]
     t0 = sim.t
     bits0, frames0 = sim.bits, sim.frames
 
-    def tick(cmd: BaseCommand) -> None:
+    def tick(cmd: ChassisSpeeds) -> None:
         nonlocal max_cmd, max_true, max_err
         out = sim.step(cmd)
         sent = out.sent
@@ -220,7 +222,7 @@ def _run(sim: BaseSim, cfg: RobotConfig, seed: int, say: Callable[[str], None]
                 vx_w, vy_w = vx_w * 1.2 * cap / n, vy_w * 1.2 * cap / n
             c, s = math.cos(p.theta), math.sin(p.theta)
             vx_b, vy_b = c * vx_w + s * vy_w, -s * vx_w + c * vy_w
-            tick(BaseCommand(vx_b, vy_b, -2.0 * p.theta))
+            tick(ChassisSpeeds(vx_b, vy_b, -2.0 * p.theta))
         legs += 1
         say(f"corner {legs}/4 at ({gx:.1f}, {gy:.1f}) m, t = {sim.t - t0:.1f} s")
     # Spin in place once, asking for more than the yaw cap.
@@ -230,10 +232,10 @@ def _run(sim: BaseSim, cfg: RobotConfig, seed: int, say: Callable[[str], None]
         if sim.t > deadline:
             completed = False
             break
-        tick(BaseCommand(0.0, 0.0, 1.2 * cfg.base.yaw_rate_max_radps))
+        tick(ChassisSpeeds(0.0, 0.0, 1.2 * cfg.base.yaw_rate_max_radps))
     say(f"spin done, t = {sim.t - t0:.1f} s")
     for _ in range(int(1.0 / sim.period)):  # come to rest (the supervisor's deceleration)
-        tick(BaseCommand())
+        tick(ChassisSpeeds())
     duration = sim.t - t0
     px, py, pyaw = sim.plant.pose
     yaw_err = math.atan2(math.sin(odom.pose.theta - pyaw), math.cos(odom.pose.theta - pyaw))

@@ -27,11 +27,12 @@ from hil_sim.faults import SERIAL_FAULTS, FaultSpec, serial_injectors
 from hil_sim.lift_demo import home
 from hil_sim.lockstep import LiftLockstep
 from hil_sim.port_tap import PortTap
+from yor_host.commands import LIFT_STOP, LiftCommand, Source
 from yor_host.config import RobotConfig
+from yor_host.core.errors import CommandError
 from yor_host.hal.lift import LiftDriver, LiftError
-from yor_host.safety.lift import LIFT_STOP, LiftCommand
 from yor_host.safety.session import SupervisedLift
-from yor_host.safety.supervisor import CommandError, Source, State, SupervisorError
+from yor_host.safety.supervisor import State, SupervisorError
 
 REST_MPS = 0.0005
 FAULT_HOLD_S = 1.5  # how long each fault is kept on

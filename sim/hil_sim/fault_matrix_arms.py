@@ -41,16 +41,11 @@ from hil_sim.arms_demo import ArmsSim
 from hil_sim.fault_matrix import Row, Trial
 from hil_sim.fault_matrix_base import TapBus
 from hil_sim.faults import FaultyBus
+from yor_host.commands import ArmCommand, Source
 from yor_host.config import RobotConfig
+from yor_host.core.errors import CommandError
 from yor_host.hal import piper_frames as pf
-from yor_host.safety.arm import ArmCommand
-from yor_host.safety.supervisor import (
-    CommandError,
-    Output,
-    Source,
-    State,
-    SupervisorError,
-)
+from yor_host.safety.supervisor import Output, State, SupervisorError
 
 SIDE: Literal["left"] = "left"  # the arm the faults are injected on
 SUBSYSTEM = f"arm_{SIDE}"

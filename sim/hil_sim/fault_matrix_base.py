@@ -38,18 +38,15 @@ from hil_sim.base_demo import BaseSim
 from hil_sim.fault_matrix import Row, Trial
 from hil_sim.faults import FaultyBus
 from hil_sim.spark_emulator import ControlType
+from yor_host.commands import Source
 from yor_host.config import RobotConfig
+from yor_host.core.errors import CommandError
 from yor_host.hal import spark_frames as sf
 from yor_host.hal.swerve_config import Role, SwerveConfig
-from yor_host.nav.kinematics import ModuleState, SwerveKinematics, wrap_angle
-from yor_host.safety.base import BaseCommand, translation_cap
-from yor_host.safety.supervisor import (
-    CommandError,
-    Output,
-    Source,
-    State,
-    SupervisorError,
-)
+from yor_host.kinematics.se2 import wrap_angle
+from yor_host.kinematics.swerve import ChassisSpeeds, ModuleState, SwerveKinematics
+from yor_host.safety.base import translation_cap
+from yor_host.safety.supervisor import Output, State, SupervisorError
 
 DRIVE_MPS = 0.2  # the operator's request (below the 0.25 m/s teleop cap)
 DRIVE_S = 1.2  # driving before the fault (+ a seeded 0..0.3 s); at speed after ~0.6 s
@@ -361,7 +358,7 @@ class BaseTrialSim(BaseSim):
         self._seed = seed
         self.host_alive = True
         self.operator_alive = True
-        self.command = BaseCommand(DRIVE_MPS, 0.0, 0.0)
+        self.command = ChassisSpeeds(DRIVE_MPS, 0.0, 0.0)
         self.last_output: Output | None = None
         super().__init__(cfg, seed)
 

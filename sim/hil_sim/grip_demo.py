@@ -33,9 +33,9 @@ import numpy.typing as npt
 
 from hil_sim.arms_demo import ArmsSim
 from hil_sim.dynamixel_emulator import EmulatedDynamixelBus, JawModel
+from yor_host.commands import ArmCommand
 from yor_host.hal import gripper as g
 from yor_host.hal.gripper import GripperDriver
-from yor_host.safety.arm import ArmCommand
 
 FloatArray = npt.NDArray[np.float64]
 SIDES: tuple[str, str] = ("left", "right")

@@ -12,9 +12,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from hil_sim.lockstep import LiftLockstep
+from yor_host.commands import LiftCommand
 from yor_host.config import LiftConfig, RobotConfig
 from yor_host.hal.lift import LiftDriver, LiftError
-from yor_host.safety.lift import LiftCommand
 from yor_host.safety.session import SupervisedLift
 
 

@@ -47,14 +47,14 @@ from hil_sim.nav_world import (
     footprint_distance,
 )
 from hil_sim.slam_sim import SimulatedSlam, SlamNoise
+from yor_host.commands import Source
 from yor_host.config import RobotConfig
-from yor_host.nav.kinematics import wrap_angle
-from yor_host.nav.odometry import SE2, SwerveOdometry
+from yor_host.kinematics.odometry import SwerveOdometry
+from yor_host.kinematics.se2 import SE2, wrap_angle
+from yor_host.kinematics.swerve import ChassisSpeeds
 from yor_host.nav.planner import GridGeometry
 from yor_host.nav.render import DRIVEN, OBSTACLE_TRAIL, PLANNED, Marker, Polyline, save_map_png
 from yor_host.nav.stack import NavStack
-from yor_host.safety.base import BaseCommand
-from yor_host.safety.supervisor import Source
 
 # The planner's grid: the 6 x 6 m room (walls' inner faces at +-3.0 m) plus a margin.
 GRID = GridGeometry(origin_x_m=-3.2, origin_y_m=-3.2, resolution_m=0.05)
@@ -116,7 +116,7 @@ class NavSim:
         self._next_cam = self.base.t
         self._nav_period = cfg.nav.tracker.dt_s
         self._next_nav = self.base.t
-        self._cmd = BaseCommand()
+        self._cmd = ChassisSpeeds()
         self.base.sup.enable("base", self.base.t)
 
     def _latency_clock(self) -> float:
@@ -134,7 +134,7 @@ class NavSim:
         x, y, yaw = self.base.plant.pose
         return SE2(x, y, yaw)
 
-    def tick(self, command: BaseCommand | None = None) -> None:
+    def tick(self, command: ChassisSpeeds | None = None) -> None:
         """One 10 ms base period. `command` overrides the navigator (the mapping pass)."""
         sim = self.base
         t = sim.t + sim.period
@@ -145,7 +145,7 @@ class NavSim:
         else:
             out = sim.step()
         sent = out.sent
-        if isinstance(sent, BaseCommand):
+        if isinstance(sent, ChassisSpeeds):
             tr = self.trace
             tr.max_cmd_speed_mps = max(tr.max_cmd_speed_mps, math.hypot(sent.vx_mps, sent.vy_mps))
             tr.max_cmd_yaw_rate_radps = max(tr.max_cmd_yaw_rate_radps, abs(sent.omega_radps))
@@ -200,12 +200,12 @@ class NavSim:
         last = self.stack.pose.theta
         deadline = self.t + 2 * math.pi / MAPPING_SPIN_RADPS + 10.0
         while turned < 2 * math.pi + 0.3 and self.t < deadline:
-            self.tick(BaseCommand(0.0, 0.0, MAPPING_SPIN_RADPS))
+            self.tick(ChassisSpeeds(0.0, 0.0, MAPPING_SPIN_RADPS))
             th = self.stack.pose.theta
             turned += abs(wrap_angle(th - last))
             last = th
         for _ in range(int(1.0 / self.base.period)):  # come to rest
-            self.tick(BaseCommand())
+            self.tick(ChassisSpeeds())
         self.stack.rebuild_global()
         self.stack.mapping = not freeze
         say(f"mapped the room in {self.t - self.t0:.1f} s: {len(self.stack.voxels)} voxels, "
@@ -222,7 +222,7 @@ class NavSim:
         arrived = nav.arrived
         nav.cancel()
         for _ in range(int(0.5 / self.base.period)):  # settle: the supervisor's deceleration
-            self.tick(BaseCommand())
+            self.tick(ChassisSpeeds())
         return arrived
 
     def close(self) -> None:

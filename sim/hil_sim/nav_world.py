@@ -1,13 +1,14 @@
 """The navigation scene: YOR's room with obstacles, a walking person, and ground-truth clearance.
 
-`NavWorld` loads yor.xml through `mujoco.MjSpec`, adds the navigation demos' static obstacles
-and (optionally) a mocap-driven walker, and puts every scene geom in the depth camera's geom
-group (`hil_sim.depth_camera.assign_camera_groups`) so the head camera sees the room but never
-the robot. Nothing is stepped here: the demos own the base's truth (`hil_sim.swerve_plant`) and
+`NavWorld` takes the simulator's scene (`hil_sim.scene.scene_spec`: the room, the robot, the
+box), adds the navigation demos' static obstacles and (optionally) a mocap-driven walker, and
+puts every scene geom in the depth camera's geom group
+(`hil_sim.depth_camera.assign_camera_groups`) so the head camera sees the room but never the
+robot. Nothing is stepped here: the demos own the base's truth (`hil_sim.swerve_plant`) and
 write it with `set_robot`; `set_time` moves the walker. Both run mj_kinematics, so the camera
 site and every geom are current for a capture afterwards.
 
-The room (yor.xml): 6 x 6 m, inner wall faces at x, y = +-3.0 m; the table's top covers
+The room (models/room.xml): 6 x 6 m, inner wall faces at x, y = +-3.0 m; the table's top covers
 x 0.30..0.90, y -0.60..0.60 (its footprint counts as an obstacle: the lift and the arms do not
 fit under a 0.72 m top). Obstacles "tally" [project choice], each 1.0 m tall:
 
@@ -50,8 +51,8 @@ from hil_sim.depth_camera import (
     DepthCameraParams,
     assign_camera_groups,
 )
-from yor_host.arm.model import default_model_path
-from yor_host.nav.odometry import SE2
+from hil_sim.scene import compile_scene, scene_spec
+from yor_host.kinematics.se2 import SE2
 
 ROBOT_BODY: Final[str] = "base"
 CHASSIS_GEOM: Final[str] = "chassis_col"
@@ -335,7 +336,7 @@ def avoid_walker(robot_speed_mps: float = 0.35, robot_start_s: float = 0.0,
 
 
 class NavWorld:
-    """yor.xml + the navigation obstacles + an optional walker, kinematics only (no stepping)."""
+    """The scene + the navigation obstacles + an optional walker, kinematics only (no stepping)."""
 
     def __init__(self, seed: int = 0, walker: Walker | None = None,
                  obstacles: str = "tally") -> None:
@@ -345,7 +346,7 @@ class NavWorld:
         self.rng = np.random.default_rng(seed)  # for the sensors' noise (e.g. capture(rng=...))
         self.walker = walker
         self.obstacles = obstacles
-        spec = mujoco.MjSpec.from_file(str(default_model_path()))
+        spec = scene_spec()
         if obstacles == "tally":
             for name, kind, (x, y), half in _TALLY_OBSTACLES:
                 _add_obstacle(spec, name, kind, x, y, half)
@@ -360,7 +361,7 @@ class NavWorld:
             )
         assign_camera_groups(spec, ROBOT_BODY)
         self.spec = spec
-        self.model: mujoco.MjModel = spec.compile()
+        self.model: mujoco.MjModel = compile_scene(spec)
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._qadr = {j: int(m.jnt_qposadr[m.joint(j).id])

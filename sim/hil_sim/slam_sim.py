@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from yor_host.nav.odometry import SE2
+from yor_host.kinematics.se2 import SE2
 
 # How much truth history `step` keeps beyond the latency [project choice]: enough for any stamp
 # the next call can ask for at a >= 10 Hz call rate.

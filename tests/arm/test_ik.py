@@ -9,7 +9,7 @@ import pytest
 
 from yor_host.arm.ik import ArmIK, IKError, IKTarget, quat_angle
 from yor_host.arm.model import YorModel
-from yor_host.safety.limits import JointLimits
+from yor_host.config.arms import JointLimits
 
 LIM = JointLimits.piper()
 LO, HI = np.array(LIM.q_min), np.array(LIM.q_max)

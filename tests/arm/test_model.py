@@ -1,10 +1,14 @@
-"""YOR's MuJoCo model on the host (yor_host.arm.model): loading, limits, the 45 deg mount,
-gravity torques against an independent statics computation, kinematics, self-collision."""
+"""YOR's MuJoCo model on the host (yor_host.arm.model): loading the robot-only MJCF from the host's
+package data (no scene, no simulator needed), limits, the 45 deg mount, gravity torques against an
+independent statics computation, kinematics, self-collision."""
 
 from __future__ import annotations
 
 import math
 import re
+import subprocess
+import sys
+import textwrap
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -20,7 +24,7 @@ from yor_host.arm.model import (  # noqa: E402
     YorModel,
     default_model_path,
 )
-from yor_host.safety.ceilings import (  # noqa: E402
+from yor_host.config.ceilings import (  # noqa: E402
     PIPER_JOINT_POS_MAX_RAD,
     PIPER_JOINT_POS_MIN_RAD,
 )
@@ -66,9 +70,9 @@ def _world(ym: YorModel, arm_q: dict[str, npt.NDArray[np.float64]], lift: float 
 # -- loading ---------------------------------------------------------------------------------
 
 
-def test_model_is_the_checkouts_and_self_contained(ym: YorModel) -> None:
+def test_model_is_the_hosts_package_data_and_self_contained(ym: YorModel) -> None:
     path = default_model_path()
-    assert path.resolve() == (REPO / "hil_sim" / "models" / "yor.xml").resolve()
+    assert path.resolve() == (REPO / "host" / "yor_host" / "data" / "models" / "yor.xml").resolve()
     text = path.read_text()
     # primitive geometry only: no meshes, no files to fetch, no includes
     assert "<mesh" not in text and "file=" not in text and "<include" not in text
@@ -91,12 +95,59 @@ def test_model_is_the_checkouts_and_self_contained(ym: YorModel) -> None:
                 assert m.actuator_ctrlrange[act, 1] > 11.0
 
 
-def test_scene_has_floor_walls_table_and_a_free_box(ym: YorModel) -> None:
+def test_model_is_the_robot_alone(ym: YorModel) -> None:
+    """No scene in the robot's MJCF: one tree under the world (the base's), no world geoms (floor,
+    walls), no room, table or box, no lights or materials; every body is the base or below it."""
     m = ym.model
-    for geom in ("floor", "wall_front", "wall_back", "wall_left", "wall_right", "table_top"):
-        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, geom) >= 0
-    box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "box")
-    assert m.body_jntnum[box] == 1 and m.jnt_type[m.body_jntadr[box]] == mujoco.mjtJoint.mjJNT_FREE
+    base = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base")
+    assert [m.body(i).name for i in range(m.nbody) if m.body_parentid[i] == 0 and i] == ["base"]
+    assert all(m.body_rootid[i] == base for i in range(1, m.nbody))
+    assert not any(m.geom_bodyid == 0), "a geom on the world body (floor, wall) in the robot's MJCF"
+    names = {m.body(i).name for i in range(m.nbody)} | {m.geom(i).name for i in range(m.ngeom)}
+    for scene in ("floor", "wall_front", "wall_back", "wall_left", "wall_right", "table",
+                  "table_top", "box", "box_bottom"):
+        assert scene not in names
+    assert m.nlight == 0 and m.nmat == 0 and m.ntex == 0
+    # qpos is the robot's only: base x, y, yaw, lift, 6 + 1 per arm
+    assert m.nq == m.nv == 4 + 2 * 7
+    # parks, camera and TCPs are the robot's own
+    for body in ("left_park_rest", "right_park_rest"):
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body) >= 0
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "head_camera") >= 0
+
+
+def test_model_loads_without_the_simulator() -> None:
+    """The host's model needs neither hil_sim nor its scene files: a fresh interpreter in which
+    importing hil_sim fails loads it, computes g(q) and checks self-collision."""
+    code = textwrap.dedent("""
+        import importlib.abc, sys
+
+        class NoSim(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path=None, target=None):
+                if name == "hil_sim" or name.startswith("hil_sim."):
+                    raise ModuleNotFoundError(f"blocked: {name}")
+                return None
+
+        sys.meta_path.insert(0, NoSim())
+        try:
+            import hil_sim  # noqa: F401
+        except ModuleNotFoundError:
+            pass
+        else:
+            raise SystemExit("hil_sim was importable")
+        from yor_host.arm.model import YorModel, default_model_path
+        ym = YorModel.load()
+        tau = ym.gravity_torques("left", [0.0, 1.57, -1.3485, 0.0, 0.0, 0.0], 0.3)
+        assert ym.check_self_collision([0.0] * 6, [0.0] * 6, 0.3) == []
+        assert "hil_sim" not in sys.modules
+        print(default_model_path(), float(tau[1]))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=False)
+    assert out.returncode == 0, out.stderr + out.stdout
+    path, tau2 = out.stdout.split()
+    assert path.endswith("yor_host/data/models/yor.xml")
+    assert math.isfinite(float(tau2)) and abs(float(tau2)) > 0.1
 
 
 def test_simulation_steps_from_home_keyframe() -> None:
@@ -239,8 +290,8 @@ def test_gravity_matches_independent_statics(ym: YorModel, arm: str) -> None:
 
 
 def test_stretched_arm_exceeds_the_feed_forward_field(ym: YorModel) -> None:
-    # PROTOCOLS.md: ~11 N*m at J2 for the shared inertial model stretched horizontally; the
-    # 8-bit MIT feed-forward field spans only +-8 N*m.
+    # ~11 N*m at J2 for the reference inertial model stretched horizontally; the 8-bit MIT
+    # feed-forward field spans only +-8 N*m (docs/protocols.md).
     for arm in ARMS:
         q = _stretched_sideways(ym, arm)
         tau = ym.gravity_torques(arm, q)
@@ -254,7 +305,7 @@ def test_stretched_arm_exceeds_the_feed_forward_field(ym: YorModel) -> None:
                  for n in ("link2", "link3", "link4", "link5", "link6", "gripper_jaw")]
         lever = sum(m.body_mass[b] * abs(d.xipos[b][1] - j2[1]) for b in below)
         assert abs(tau[1]) == pytest.approx(G * lever, rel=0.01)
-    # the upright reference arm stretched forward: the PROTOCOLS figure
+    # the upright reference arm stretched forward: the ~11 N*m figure
     up = _variant(UPRIGHT)
     tau_up = up.gravity_torques("left", [0.0, 2.9356, Q3_STRAIGHT, 0.0, 0.0, 0.0])
     assert abs(tau_up[1]) == pytest.approx(11.0, abs=0.3)

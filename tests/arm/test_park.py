@@ -1,4 +1,4 @@
-"""The park definition (yor_host.arm.park) against the model: poses inside the limits and clear of
+"""The park definition (yor_host.safety.park) against the model: poses inside the limits and clear of
 the stops, the rest touched only where meant, gravity pushing the arm onto the rest, the workspace
 clear of the rest, and the at-rest check's messages."""
 
@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from yor_host.arm import park as pk
+from yor_host.safety import park as pk
 from yor_host.arm.model import YorModel
-from yor_host.safety.limits import JointLimits
+from yor_host.config.arms import JointLimits
 
 LIM = JointLimits.piper()
 HOME = np.array([0.0, 1.57, -1.3485, 0.0, 0.0, 0.0])

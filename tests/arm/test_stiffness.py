@@ -16,7 +16,7 @@ from yor_host.arm.stiffness import (
     hold_command,
     stiffness_command,
 )
-from yor_host.safety import ceilings
+from yor_host.config import ceilings
 
 GAINS = StiffnessGains(np.array([20.0, 30.0, 25.0, 10.0, 10.0, 5.0]),
                        np.array([1.0, 1.5, 1.0, 0.5, 0.5, 0.3]))

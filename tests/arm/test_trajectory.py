@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from yor_host.arm.trajectory import JointTrajectory, TrajectoryError
-from yor_host.safety.limits import JointLimits
+from yor_host.config.arms import JointLimits
 
 DT = 0.005
 LIM = JointLimits.piper()

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from yor_host.config import ConfigError
+from yor_host.core.errors import ConfigError
 from yor_host.hal import spark_frames as sf
 from yor_host.hal import swerve_config as sc
 

@@ -17,7 +17,7 @@ from hil_sim.swerve_plant import SwervePlant
 from yor_host.hal import spark_frames as sf
 from yor_host.hal.swerve import FRAMES_PER_TICK, SwerveDriver
 from yor_host.hal.swerve_config import SwerveConfig, load_swerve_config
-from yor_host.nav.kinematics import ChassisSpeeds
+from yor_host.kinematics.swerve import ChassisSpeeds
 from yor_host.safety.base import BaseDriver
 
 _names = itertools.count()

@@ -10,16 +10,17 @@ from pathlib import Path
 
 import pytest
 
-from yor_host import config as cfgmod
 from yor_host.config import load_config
-from yor_host.nav import fusion, mapping, params, planner, tracker
-from yor_host.nav.params import (
+from yor_host.config import nav as cfgnav
+from yor_host.config import nav_params as params
+from yor_host.config.nav_params import (
     FusionParams,
     LocalMapParams,
     MappingParams,
     PlannerParams,
     TrackerParams,
 )
+from yor_host.nav import fusion, mapping, planner, tracker
 
 REPO = Path(__file__).resolve().parents[2]
 SHIPPED = REPO / "config" / "robot.toml"
@@ -44,7 +45,7 @@ def test_the_shipped_file_states_exactly_the_dataclass_defaults() -> None:
 
 @pytest.mark.parametrize("section", list(CLASSES))
 def test_every_field_has_exactly_one_key(section: str) -> None:
-    cls, spec = cfgmod._NAV_SECTIONS[section]
+    cls, spec = cfgnav.NAV_SECTIONS[section]
     assert cls is CLASSES[section]
     fields = [f.name for f in dataclasses.fields(cls)]
     mapped = [field for field, _ in spec.values()]
@@ -54,7 +55,7 @@ def test_every_field_has_exactly_one_key(section: str) -> None:
 
 @pytest.mark.parametrize("section", list(CLASSES))
 def test_keys_carry_their_unit(section: str) -> None:
-    _, spec = cfgmod._NAV_SECTIONS[section]
+    _, spec = cfgnav.NAV_SECTIONS[section]
     unitless = {"outlier_min_neighbors", "floor_percentile", "floor_ema_alpha", "cost_decay_peak",
                 "heuristic_weight", "lethal_cost", "cost_scale", "allow_diagonal", "pos_kp",
                 "pos_ki", "pos_kd", "yaw_kp", "yaw_ki", "yaw_kd", "ema_alpha", "blend_weight",

@@ -11,9 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from yor_host.kinematics.se2 import SE2, wrap_angle
 from yor_host.nav.fusion import FusionError, FusionParams, PoseFusion, split_increment
-from yor_host.nav.kinematics import wrap_angle
-from yor_host.nav.odometry import SE2
 
 P = FusionParams()
 DT = 0.01  # odometry at the base's 100 Hz

@@ -11,16 +11,15 @@ import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from yor_host.nav.kinematics import (
+from yor_host.kinematics.se2 import SE2, KinematicsError, Twist2d, wrap_angle
+from yor_host.kinematics.swerve import (
     YOR_HALF_LENGTH_M,
     YOR_HALF_WIDTH_M,
     ZERO_SPEED_TOL_MPS,
     ChassisSpeeds,
-    KinematicsError,
     ModulePosition,
     ModuleState,
     SwerveKinematics,
-    Twist2d,
     cosine_scale,
     desaturate,
     discretize,
@@ -28,9 +27,7 @@ from yor_host.nav.kinematics import (
     paper_eq1_matrix,
     paper_to_rep103,
     rep103_to_paper,
-    wrap_angle,
 )
-from yor_host.nav.odometry import SE2
 
 KIN = SwerveKinematics.default()
 W, L = YOR_HALF_WIDTH_M, YOR_HALF_LENGTH_M
@@ -330,11 +327,15 @@ def test_discretize_leaves_pure_translation_alone_and_rejects_bad_steps() -> Non
 
 @given(non_finite, st.sampled_from(["vx_mps", "vy_mps", "omega_radps"]))
 def test_non_finite_chassis_speeds_rejected_naming_the_field(bad: float, field: str) -> None:
+    # ChassisSpeeds is a plain value (the supervisor names a non-finite field on submit); the
+    # kinematics refuse it before any module state is computed, and so does discretize.
     kwargs = {"vx_mps": 0.1, "vy_mps": 0.0, "omega_radps": 0.0, field: bad}
-    with pytest.raises(KinematicsError) as err:
-        ChassisSpeeds(**kwargs)
-    assert err.value.field == f"ChassisSpeeds.{field}"
-    assert field in str(err.value)
+    speeds = ChassisSpeeds(**kwargs)
+    for call in (lambda: KIN.to_module_states(speeds), lambda: discretize(speeds, 0.01)):
+        with pytest.raises(KinematicsError) as err:
+            call()
+        assert err.value.field == f"ChassisSpeeds.{field}"
+        assert field in str(err.value)
 
 
 @given(non_finite)

@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from yor_host.kinematics.se2 import SE2
+from yor_host.kinematics.swerve import ChassisSpeeds
 from yor_host.nav.mapping import FREE, OCCUPIED, MappingParams, cost_map
 from yor_host.nav.navigator import Navigator, NavigatorError, NavPhase
-from yor_host.nav.odometry import SE2
 from yor_host.nav.planner import GridGeometry, PlannerParams
 from yor_host.nav.tracker import TrackerParams
-from yor_host.safety.base import BaseCommand
 
 RES = 0.05
 GEOM = GridGeometry(0.0, 0.0, RES)
@@ -53,7 +53,7 @@ def clearance_m(occ: np.ndarray, p: SE2) -> float:
     return float(np.min(np.hypot(xs - p.x, ys - p.y)))
 
 
-def integrate(pose: SE2, cmd: BaseCommand, dt: float) -> SE2:
+def integrate(pose: SE2, cmd: ChassisSpeeds, dt: float) -> SE2:
     c, s = math.cos(pose.theta), math.sin(pose.theta)
     return SE2(pose.x + (c * cmd.vx_mps - s * cmd.vy_mps) * dt,
                pose.y + (s * cmd.vx_mps + c * cmd.vy_mps) * dt,
@@ -138,7 +138,7 @@ def test_no_path_stops_and_retries_when_the_way_opens() -> None:
     closed = wall_map(gap_row=None)
     nav.on_cost_map(closed, SE2(0.5, 2.0, 0.0), 0.0)
     assert nav.phase is NavPhase.NO_PATH
-    assert nav.step(SE2(0.5, 2.0, 0.0), 0.02, 0.02) == BaseCommand()
+    assert nav.step(SE2(0.5, 2.0, 0.0), 0.02, 0.02) == ChassisSpeeds()
     nav.on_cost_map(wall_map(), SE2(0.5, 2.0, 0.0), 0.1)
     assert nav.phase is NavPhase.FOLLOWING
 
@@ -147,14 +147,14 @@ def test_stale_map_and_stale_pose_stop_the_base() -> None:
     nav = Navigator(GEOM)
     nav.set_goal(SE2(3.5, 2.0, 0.0))
     pose = SE2(0.5, 2.0, 0.0)
-    assert nav.step(pose, 0.0, 0.0) == BaseCommand()
+    assert nav.step(pose, 0.0, 0.0) == ChassisSpeeds()
     assert nav.stop_reason == "no cost map"
     nav.on_cost_map(empty_map(), pose, 0.0)
     moving = nav.step(pose, 0.02, 0.02)
     assert moving.vx_mps > 0.0
-    assert nav.step(pose, 0.04, 0.04 - 0.2) == BaseCommand()
+    assert nav.step(pose, 0.04, 0.04 - 0.2) == ChassisSpeeds()
     assert "pose_timeout_s" in nav.stop_reason
-    assert nav.step(pose, 0.6, 0.6) == BaseCommand()
+    assert nav.step(pose, 0.6, 0.6) == ChassisSpeeds()
     assert "map_timeout_s" in nav.stop_reason
 
 

@@ -8,14 +8,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from yor_host.nav.kinematics import (
-    ChassisSpeeds,
-    KinematicsError,
-    ModulePosition,
-    SwerveKinematics,
-    Twist2d,
-)
-from yor_host.nav.odometry import SE2, SwerveOdometry, module_deltas
+from yor_host.kinematics.odometry import SwerveOdometry, module_deltas
+from yor_host.kinematics.se2 import SE2, KinematicsError, Twist2d
+from yor_host.kinematics.swerve import ChassisSpeeds, ModulePosition, SwerveKinematics
 
 KIN = SwerveKinematics.default()
 

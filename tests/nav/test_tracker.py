@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from yor_host.nav.kinematics import ChassisSpeeds, Twist2d, wrap_angle
-from yor_host.nav.odometry import SE2
+from yor_host.kinematics.se2 import SE2, Twist2d, wrap_angle
+from yor_host.kinematics.swerve import ChassisSpeeds
 from yor_host.nav.tracker import (
     Docking,
     DockStage,

@@ -13,8 +13,8 @@ import pytest
 
 from hil_sim.pico import EmulatedPico, MicroPythonNotFoundError, find_micropython
 from yor_host import doctor
-from yor_host.core.clock import RealClock
 from yor_host.config import RobotConfig, load_config
+from yor_host.core.clock import RealClock
 from yor_host.doctor import DoctorReport, run_doctor
 from yor_host.hal.lift import LiftClient, LiftDriver, LiftError, SerialTransport
 

@@ -9,9 +9,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hil_sim.base_demo import BaseSim
+from yor_host.commands import Source
 from yor_host.config import load_config
-from yor_host.safety.base import BaseCommand
-from yor_host.safety.supervisor import CommandError, Source, State
+from yor_host.core.errors import CommandError
+from yor_host.kinematics.swerve import ChassisSpeeds
+from yor_host.safety.supervisor import State
 
 CFG = load_config()
 
@@ -28,8 +30,8 @@ def sim():  # type: ignore[no-untyped-def]
     s.close()
 
 
-def drive(sim: BaseSim, cmd: BaseCommand, seconds: float, source: Source = Source.TELEOP
-          ) -> list[BaseCommand]:
+def drive(sim: BaseSim, cmd: ChassisSpeeds, seconds: float, source: Source = Source.TELEOP
+          ) -> list[ChassisSpeeds]:
     sent = []
     for _ in range(round(seconds / sim.period)):
         sim.t += sim.period
@@ -40,7 +42,7 @@ def drive(sim: BaseSim, cmd: BaseCommand, seconds: float, source: Source = Sourc
 
 
 def test_teleop_translation_is_capped_as_a_vector_norm(sim: BaseSim) -> None:
-    sent = drive(sim, BaseCommand(1.0, 1.0, 0.0), 2.0)
+    sent = drive(sim, ChassisSpeeds(1.0, 1.0, 0.0), 2.0)
     speeds = [math.hypot(c.vx_mps, c.vy_mps) for c in sent]
     assert max(speeds) <= CFG.base.v_max_mps + 1e-9
     assert speeds[-1] == pytest.approx(CFG.base.v_max_mps)
@@ -50,15 +52,15 @@ def test_teleop_translation_is_capped_as_a_vector_norm(sim: BaseSim) -> None:
 
 
 def test_the_navigator_gets_its_own_profile_and_yaw_cap(sim: BaseSim) -> None:
-    sent = drive(sim, BaseCommand(1.0, 0.0, 3.0), 2.0, Source.NAVIGATION)
+    sent = drive(sim, ChassisSpeeds(1.0, 0.0, 3.0), 2.0, Source.NAVIGATION)
     assert max(c.vx_mps for c in sent) == pytest.approx(CFG.base.nav_v_max_mps)
     assert max(abs(c.omega_radps) for c in sent) <= CFG.base.nav_yaw_rate_max_radps + 1e-9
 
 
 def test_acceleration_is_limited_so_modules_never_get_a_step(sim: BaseSim) -> None:
-    sent = drive(sim, BaseCommand(0.25, 0.0, 1.0), 1.0)
-    sent += drive(sim, BaseCommand(-0.25, 0.0, -1.0), 1.0)
-    prev = BaseCommand()
+    sent = drive(sim, ChassisSpeeds(0.25, 0.0, 1.0), 1.0)
+    sent += drive(sim, ChassisSpeeds(-0.25, 0.0, -1.0), 1.0)
+    prev = ChassisSpeeds()
     for c in sent:
         dv = math.hypot(c.vx_mps - prev.vx_mps, c.vy_mps - prev.vy_mps)
         assert dv <= CFG.base.accel_max_mps2 * sim.period + 1e-9
@@ -68,10 +70,10 @@ def test_acceleration_is_limited_so_modules_never_get_a_step(sim: BaseSim) -> No
 
 
 def test_the_stop_decelerates_to_rest_within_the_stated_time(sim: BaseSim) -> None:
-    drive(sim, BaseCommand(0.25, 0.0, 0.0), 2.0)
+    drive(sim, ChassisSpeeds(0.25, 0.0, 0.0), 2.0)
     sim.sup.request_estop("test", sim.t)
     t0 = sim.t
-    sent = drive(sim, BaseCommand(0.25, 0.0, 0.0), 1.0)
+    sent = drive(sim, ChassisSpeeds(0.25, 0.0, 0.0), 1.0)
     speeds = [math.hypot(c.vx_mps, c.vy_mps) for c in sent]
     for a, b in zip([0.25, *speeds], speeds, strict=False):
         assert a - b <= CFG.base.decel_max_mps2 * sim.period + 1e-9  # a ramp, not a drop to 0
@@ -92,12 +94,12 @@ def test_the_cap_shrinks_as_the_lift_rises() -> None:
         assert s.verify().ok
         s.step()
         s.sup.enable("base", s.t)
-        sent = drive(s, BaseCommand(1.0, 0.0, 0.0), 1.5)
+        sent = drive(s, ChassisSpeeds(1.0, 0.0, 0.0), 1.5)
         assert max(c.vx_mps for c in sent) == pytest.approx(CFG.base.v_max_at_top_mps)
         out = s.sup.step(s.t)
         assert out["base"].sent.vx_mps <= CFG.base.v_max_at_top_mps
         heights["h"] = 0.92  # half way: between the two caps
-        sent = drive(s, BaseCommand(1.0, 0.0, 0.0), 1.0)
+        sent = drive(s, ChassisSpeeds(1.0, 0.0, 0.0), 1.0)
         mid = (CFG.base.v_max_mps + CFG.base.v_max_at_top_mps) / 2
         assert sent[-1].vx_mps == pytest.approx(mid, rel=1e-6)
     finally:
@@ -105,9 +107,9 @@ def test_the_cap_shrinks_as_the_lift_rises() -> None:
 
 
 def test_non_finite_input_is_refused_naming_the_field_and_stops(sim: BaseSim) -> None:
-    drive(sim, BaseCommand(0.2, 0.0, 0.0), 1.0)
+    drive(sim, ChassisSpeeds(0.2, 0.0, 0.0), 1.0)
     with pytest.raises(CommandError, match="vy_mps"):
-        sim.sup.submit(Source.TELEOP, "base", BaseCommand(0.2, math.nan, 0.0), sim.t)
+        sim.sup.submit(Source.TELEOP, "base", ChassisSpeeds(0.2, math.nan, 0.0), sim.t)
     sim.t += sim.period
     sim.base.step(sim.t)
     out = sim.sup.step(sim.t)["base"]
@@ -115,16 +117,16 @@ def test_non_finite_input_is_refused_naming_the_field_and_stops(sim: BaseSim) ->
 
 
 def test_a_silent_controller_latches_and_the_base_decelerates(sim: BaseSim) -> None:
-    drive(sim, BaseCommand(0.2, 0.0, 0.0), 1.5)
+    drive(sim, ChassisSpeeds(0.2, 0.0, 0.0), 1.5)
     sim.base.controller("FL", "drive").silent = True
-    sent = drive(sim, BaseCommand(0.2, 0.0, 0.0), 1.0)
+    sent = drive(sim, ChassisSpeeds(0.2, 0.0, 0.0), 1.0)
     assert sim.sup.state("base") is State.FAULT
     assert "stale" in sim.sup.latched_reason("base")
-    assert sent[-1] == BaseCommand()
+    assert sent[-1] == ChassisSpeeds()
 
 
 def test_heartbeat_loss_disables_the_controllers(sim: BaseSim) -> None:
-    drive(sim, BaseCommand(0.2, 0.0, 0.0), 1.5)
+    drive(sim, ChassisSpeeds(0.2, 0.0, 0.0), 1.5)
     # The host dies: nothing more is sent; the controllers' heartbeat timeout must stop the base.
     for _ in range(round(0.5 / sim.period)):
         sim.t += sim.period
@@ -148,7 +150,7 @@ def policy_sim():  # type: ignore[no-untyped-def]
 def test_the_caps_hold_for_every_input(policy_sim: BaseSim, vx: float, vy: float, w: float,
                                        source: Source) -> None:
     s = policy_sim
-    cmd = BaseCommand(vx, vy, w)
+    cmd = ChassisSpeeds(vx, vy, w)
     try:
         s.sub.check(cmd)
     except CommandError as e:

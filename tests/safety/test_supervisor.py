@@ -7,8 +7,9 @@ import math
 import pytest
 from supervisor_rig import make_rig
 
-from yor_host.safety.lift import LIFT_STOP, LiftCommand
-from yor_host.safety.supervisor import CommandError, Feedback, Source, State, SupervisorError
+from yor_host.commands import LIFT_STOP, Feedback, LiftCommand, Source
+from yor_host.core.errors import CommandError
+from yor_host.safety.supervisor import State, SupervisorError
 
 
 def test_starts_disabled_and_nothing_moves_until_enabled() -> None:

@@ -17,8 +17,9 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 from supervisor_rig import Rig, make_rig
 
-from yor_host.safety.lift import LiftCommand
-from yor_host.safety.supervisor import CommandError, Feedback, Source, State, SupervisorError
+from yor_host.commands import Feedback, LiftCommand, Source
+from yor_host.core.errors import CommandError
+from yor_host.safety.supervisor import State, SupervisorError
 
 floats = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
@@ -61,7 +62,8 @@ class SupervisorMachine(RuleBasedStateMachine):
             self.rig.sup.submit(source, "lift", cmd, self.rig.now)
             self.last_valid[source] = self.rig.now
         except CommandError as e:
-            assert not math.isfinite(cmd.value) or cmd.kind == "move", e
+            value = cmd.v_mps if cmd.kind == "velocity" else cmd.height_m
+            assert not math.isfinite(value) or cmd.kind == "move", e
             assert e.field in ("velocity_mps", "height_m")
             self.last_valid.pop(source, None)  # its slot is now the stop
 

@@ -15,9 +15,10 @@ import pytest
 from hil_sim.arms_demo import TARGET_CONFIGS, ArmsSim, run_arms_demo
 from hil_sim.fault_matrix_arms import ArmTrialSim
 from yor_host.arm.model import default_model_path
+from yor_host.commands import ArmCommand, Source
 from yor_host.config import load_config
-from yor_host.safety.arm import ArmCommand
-from yor_host.safety.supervisor import CommandError, Source, State, SupervisorError
+from yor_host.core.errors import CommandError
+from yor_host.safety.supervisor import State, SupervisorError
 
 
 @pytest.fixture(scope="module")
@@ -198,7 +199,7 @@ def test_park_refused_while_estopped_and_the_arm_holds(sim: Any) -> None:
 def test_yor_arms_park_parks_and_disables_both_arms(capsys: pytest.CaptureFixture[str]) -> None:
     import can
 
-    from hil_sim.piper_emulator import EmulatedArms, EmulatedArmsThread
+    from hil_sim.piper import EmulatedArms, EmulatedArmsThread
     from yor_host import cli
 
     ch = {s: f"yor-test-arms-park-{s}" for s in ("left", "right")}

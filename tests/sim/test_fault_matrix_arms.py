@@ -18,8 +18,8 @@ import pytest
 
 from hil_sim.fault_matrix_arms import ARM_FAULTS, ArmRow, ArmTap, run_arms_matrix
 from yor_host.config import load_config
+from yor_host.config.arms import JointLimits
 from yor_host.hal import piper_frames as pf
-from yor_host.safety.limits import JointLimits
 
 CFG = load_config()
 HOLDS = ("feedback_loss", "error_status", "estop_software")  # the supervisor trips and holds

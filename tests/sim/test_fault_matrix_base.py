@@ -17,7 +17,7 @@ from yor_host.config import load_config
 from yor_host.hal import spark_frames as sf
 from yor_host.hal.spark import heartbeat_message
 from yor_host.hal.swerve_config import load_swerve_config
-from yor_host.nav.kinematics import SwerveKinematics
+from yor_host.kinematics.swerve import SwerveKinematics
 
 CFG = load_config()
 STOPS = ("host_killed", "command_stream_stops", "module_silent", "feedback_silenced", "bus_off",

@@ -20,8 +20,7 @@ from hil_sim.nav_demo import (
 from hil_sim.nav_world import NavWorld
 from hil_sim.slam_sim import SlamNoise
 from yor_host.config import load_config
-from yor_host.nav.kinematics import wrap_angle
-from yor_host.nav.odometry import SE2
+from yor_host.kinematics.se2 import SE2, wrap_angle
 
 
 @pytest.fixture(scope="module")

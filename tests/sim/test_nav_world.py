@@ -22,8 +22,8 @@ from hil_sim.nav_world import (
     avoid_walker,
     footprint_distance,
 )
+from yor_host.kinematics.se2 import SE2
 from yor_host.nav.mapping import transform_points
-from yor_host.nav.odometry import SE2
 from yor_host.nav.stack import planar_matrix
 
 HALF_X, HALF_Y = 0.1725, 0.215  # chassis_col

@@ -1,4 +1,4 @@
-"""Emulated PiPER arms (hil_sim/piper_emulator.py) driven over python-can virtual buses: by the
+"""Emulated PiPER arms (hil_sim.piper) driven over python-can virtual buses: by the
 vendor's piper-sdk itself (enable, joint feedback, its own joint command and MIT frames) and by
 the project's PiperDriver with gravity from the host's model (yor_host.arm.model), in lockstep
 with explicit simulated time."""
@@ -15,14 +15,14 @@ import can
 import numpy as np
 import pytest
 
-from hil_sim.piper_emulator import (
+from hil_sim.piper import (
     ARM_JOINT_LIMITS_RAD,
     ArmWorld,
     EmulatedArms,
     EmulatedArmsThread,
     PiperEmulatorError,
 )
-from yor_host.arm import park
+from yor_host.safety import park
 from yor_host.arm.model import Arm, YorModel
 from yor_host.hal import piper_frames as pf
 from yor_host.hal.piper import PiperDriver
@@ -242,7 +242,7 @@ def test_disable_is_a_damped_fall_not_a_hold(rig: Rig) -> None:
 
 @pytest.mark.parametrize("on_rest", [True, False])
 def test_disable_on_the_park_rest_stays_and_above_it_falls(rig: Rig, on_rest: bool) -> None:
-    """The rest (yor_host.arm.park) carries a disabled arm: leaned onto it by the stiffness law
+    """The rest (yor_host.safety.park) carries a disabled arm: leaned onto it by the stiffness law
     and disabled, the EE moves < 5 mm in 5 s; the same disable at the approach pose (just above
     the rest) falls."""
     q = park.seat_pose("left") if on_rest else park.approach_pose("left")

@@ -14,10 +14,10 @@ from pathlib import Path
 import pytest
 
 from hil_sim.pico import EmulatedPico
-from yor_host.core.clock import RealClock
+from yor_host.commands import LiftCommand
 from yor_host.config import load_config
+from yor_host.core.clock import RealClock
 from yor_host.hal.lift import LiftClient, LiftDriver
-from yor_host.safety.lift import LiftCommand
 from yor_host.safety.session import SupervisedLift
 
 REPO = Path(__file__).resolve().parents[2]
@@ -180,10 +180,10 @@ def _arms_and_grippers_answer(devices: dict[str, dict[str, str]]) -> None:
     """The arms' buses and the grippers' port that `yor sim` prints work from this process."""
     import math
 
+    from yor_host.config.arms import JointLimits
     from yor_host.hal.canbus import open_bus
     from yor_host.hal.gripper import GripperDriver
     from yor_host.hal.piper import PiperDriver
-    from yor_host.safety.limits import JointLimits
 
     lim = JointLimits.piper()
     bus = open_bus(devices["arm_left"]["endpoint"])

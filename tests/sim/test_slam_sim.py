@@ -11,7 +11,7 @@ from collections.abc import Callable
 import pytest
 
 from hil_sim.slam_sim import SimulatedSlam, SlamNoise, SlamPose, SlamSimError
-from yor_host.nav.odometry import SE2
+from yor_host.kinematics.se2 import SE2
 
 Truth = Callable[[float], SE2]
 

@@ -17,7 +17,7 @@ from hil_sim.swerve_plant import (
     SwervePlantError,
     SwervePlantParams,
 )
-from yor_host.safety.ceilings import BASE_HW_TRANSLATION_MAX_MPS, BASE_TRANSLATION_MAX_MPS
+from yor_host.config.ceilings import BASE_HW_TRANSLATION_MAX_MPS, BASE_TRANSLATION_MAX_MPS
 
 DT = 0.02  # s, the host's control period order of magnitude and the stated stability bound
 TWO_PI = 2.0 * math.pi

@@ -33,8 +33,9 @@ from yor_host.arm.stiffness import (
     stiffness_command,
 )
 from yor_host.arm.trajectory import JointTrajectory, TrajectoryError
-from yor_host.safety import ceilings
-from yor_host.safety.limits import JointLimits
+from yor_host.config import ceilings
+from yor_host.config.arms import JointLimits
+from yor_host.core.errors import UnreachableError
 
 FloatArray = npt.NDArray[np.float64]
 GravityFn = Callable[[FloatArray, float], FloatArray]  # (q [rad] (6,), lift travel [m]) -> N*m
@@ -45,12 +46,15 @@ class Mode(enum.Enum):
     TRACK = "track"
 
 
-class UnreachableTargetError(IKError):
+class UnreachableTargetError(IKError, UnreachableError):
     """A task-space target the IK could not reach within tolerance; `result` holds the residual."""
 
     def __init__(self, arm: str, result: IKResult) -> None:
         self.result = result
-        super().__init__(f"{arm} arm: task-space target refused: {result.describe()}")
+        UnreachableError.__init__(self,
+                                  f"{arm} arm: task-space target refused: {result.describe()}",
+                                  pos_err_m=result.pos_err_m, rot_err_rad=result.rot_err_rad,
+                                  reason=result.reason)
 
 
 @dataclass(frozen=True)
@@ -137,6 +141,11 @@ class ArmController:
         if q0 is None:
             raise TrajectoryError(f"{self.arm} arm: no measured pose yet: step or hold first")
         self.traj.reset(q0)
+
+    @property
+    def trajectory_done(self) -> bool:
+        """The planned trajectory has reached its target (or nothing is planned)."""
+        return bool(self.traj.done)
 
     def set_joint_target(self, q_target: npt.ArrayLike,
                          qd_target: npt.ArrayLike | None = None) -> None:

@@ -27,7 +27,8 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from yor_host.safety.limits import JointLimits
+from yor_host.config.arms import JointLimits
+from yor_host.core.errors import RefusedError
 
 FloatArray = npt.NDArray[np.float64]
 Arm = Literal["left", "right"]
@@ -50,7 +51,7 @@ _ROT_COST: Final[float] = 0.5
 _LM_DAMPING: Final[float] = 0.1
 
 
-class IKError(ValueError):
+class IKError(RefusedError):
     """The IK could not be set up (model, names) or the target/seed is malformed."""
 
 

@@ -1,14 +1,16 @@
 """YOR's MuJoCo model on the host: gravity torques, end-effector poses, self-collision.
 
-The model is hil_sim/models/yor.xml (provenance in hil_sim/models/README.md): a planar base
+The model is the robot's own MJCF, package data of this package (``yor_host/data/models/yor.xml``,
+provenance in README.md beside it; found with :func:`default_model_path` through
+:func:`yor_host.core.resources.package_path`). It holds the robot alone, no room: a planar base
 (`base_x`, `base_y`, `base_yaw`), the lift (`lift`, travel 0..0.64 m, site `lift_top` at
 0.60 m + travel above the floor), the shoulder plate, two PiPERs mounted 45 deg outward
 (`left_joint1..6`, `right_joint1..6`) and one hinge per custom gripper (`left_gripper`,
 `right_gripper`, 0 = closed). Sites `left_ee` / `right_ee` are the tool centre points.
 
 Why the host computes g(q) itself: the PiPER's install-position byte knows only upright and
-side mounts, so the arm's own gravity compensation is wrong for YOR's 45 deg shoulders
-(PROTOCOLS.md). With the mount tilted, even J1 carries a gravity load.
+side mounts (0x151, docs/protocols.md), so the arm's own gravity compensation is wrong for YOR's
+45 deg shoulders. With the mount tilted, even J1 carries a gravity load.
 
 Conventions: SI units, rad; quaternions (w, x, y, z) as MuJoCo; poses relative to `lift_top`,
 whose axes are the base's (x forward, y left, z up). Gravity is vertical and the base moves in
@@ -22,7 +24,6 @@ call): it is not thread-safe; give each thread its own `YorModel`.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import os
 from collections.abc import Sequence
@@ -34,36 +35,29 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from yor_host.core.errors import RefusedError
+from yor_host.core.resources import package_path
+
 Arm = Literal["left", "right"]
 ARMS: Final[tuple[Arm, Arm]] = ("left", "right")
 ARM_DOF: Final[int] = 6
 
 FloatArray = npt.NDArray[np.float64]
 
-MODEL_RELPATH: Final[str] = "models/yor.xml"  # inside the hil_sim package
+MODEL_PACKAGE: Final[str] = "yor_host"
+MODEL_RELPATH: Final[str] = "data/models/yor.xml"  # inside MODEL_PACKAGE
 # Default clearance under which two robot geoms count as colliding [project choice]: the
 # geometry is primitive (capsules around the links), so a centimetre covers its coarseness.
 DEFAULT_COLLISION_MARGIN_M: Final[float] = 0.01
 
 
-class ModelError(ValueError):
+class ModelError(RefusedError):
     """A bad argument for the model (wrong arm name, wrong shape, not finite)."""
 
 
 def default_model_path() -> Path:
-    """yor.xml from the installed `hil_sim` package, else from this source checkout."""
-    candidates: list[Path] = []
-    spec = importlib.util.find_spec("hil_sim")
-    if spec is not None and spec.submodule_search_locations:
-        candidates.extend(Path(p) / MODEL_RELPATH for p in spec.submodule_search_locations)
-    # host/yor_host/arm/model.py -> the checkout's root
-    candidates.append(Path(__file__).resolve().parents[3] / "hil_sim" / MODEL_RELPATH)
-    for path in candidates:
-        if path.is_file():
-            return path
-    raise FileNotFoundError(
-        "YOR model not found; looked in: " + ", ".join(str(p) for p in candidates)
-    )
+    """The robot's MJCF, package data of yor_host (the one resolver: ``package_path``)."""
+    return package_path(MODEL_PACKAGE, MODEL_RELPATH)
 
 
 @dataclass(frozen=True)
@@ -152,8 +146,9 @@ class YorModel:
         lift_range = m.jnt_range[jid("lift")]
         self._lift_range = (float(lift_range[0]), float(lift_range[1]))
 
-        # Robot geoms (the base's subtree) take part in the self-collision check; scene geoms
-        # are switched off in this host-side copy so the broad phase never visits them.
+        # Robot geoms (the base's subtree) take part in the self-collision check; any other
+        # geom (none in the robot's own MJCF; a scene's, if a caller compiles one) is switched
+        # off in this host-side copy so the broad phase never visits it.
         base = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "base"))
         if base < 0:
             raise ModelError("model has no body 'base'")
@@ -193,7 +188,7 @@ class YorModel:
 
     @property
     def model(self) -> mujoco.MjModel:
-        """The compiled MjModel (this instance's copy; scene collisions are switched off)."""
+        """The compiled MjModel (this instance's copy; non-robot collisions are switched off)."""
         return self._m
 
     @property

@@ -20,9 +20,11 @@ import can
 
 from yor_host.arm.model import YorModel
 from yor_host.arm.setup import build_arms_host
+from yor_host.commands import ARM_PARK, ArmCommand, Source
 from yor_host.config import ArmsConfig
-from yor_host.safety.arm import ARM_PARK, ArmCommand, require_parkable
-from yor_host.safety.supervisor import CommandError, Source, SupervisorError
+from yor_host.core.errors import CommandError
+from yor_host.safety.arm import require_parkable
+from yor_host.safety.supervisor import SupervisorError
 
 FEEDBACK_WAIT_S = 2.0
 BRING_UP_S = 0.3

@@ -17,9 +17,9 @@ from yor_host.arm.controller import ArmController
 from yor_host.arm.model import YorModel
 from yor_host.arm.stiffness import StiffnessGains
 from yor_host.config import ArmsConfig
+from yor_host.config.arms import JointLimits, tighten_joint_limits
 from yor_host.hal.piper import PiperDriver
 from yor_host.safety.arm import ArmSubsystem
-from yor_host.safety.limits import JointLimits, tighten_joint_limits
 from yor_host.safety.supervisor import Supervisor, SupervisorConfig
 
 SIDES: tuple[str, str] = ("left", "right")

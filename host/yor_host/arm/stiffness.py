@@ -34,7 +34,8 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from yor_host.safety import ceilings
+from yor_host.config import ceilings
+from yor_host.core.errors import RefusedError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -53,7 +54,7 @@ _ZERO: Final[FloatArray] = np.zeros(N_JOINTS)
 _ZERO.flags.writeable = False
 
 
-class StiffnessError(ValueError):
+class StiffnessError(RefusedError):
     """Bad input to the stiffness law (shape, non-finite value, gain out of range)."""
 
 

@@ -23,7 +23,8 @@ import numpy as np
 import numpy.typing as npt
 import ruckig
 
-from yor_host.safety.limits import JointLimits
+from yor_host.config.arms import JointLimits
+from yor_host.core.errors import RefusedError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -34,7 +35,7 @@ _RAD_TO_DEG: Final[float] = 180.0 / math.pi
 _RANGE_EPS_RAD: Final[float] = 1e-8
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(RefusedError):
     """A target or trajectory the generator refuses; the message names the joint and the limit."""
 
     def __init__(self, message: str, joint: int | None = None) -> None:

@@ -1,4 +1,4 @@
-"""The one record of a value changed before it was sent: by a cap, a rate limit, a clamp, an encoder.
+"""The one record of a value changed before it was sent (by a cap, a rate limit, an encoder).
 
 Every layer that changes a value on its way to a wire reports it with a :class:`Change`, so the
 supervisor's report, a driver's clamp log and the CLI's output read the same way.

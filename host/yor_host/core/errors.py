@@ -12,6 +12,7 @@ so ``except ValueError`` keeps working where it is the natural reading.
 - :class:`DeviceError`: a device is missing, silent, refuses, or reports a fault.
 - :class:`RefusedError`: a command or target refused before any motion, naming the field and the
   limit (non-finite, out of range, unreachable, not allowed in this state).
+  :class:`UnreachableError` is the refusal of a target no IK solution or plan reaches.
 - :class:`ToolError`: an external program the project drives (mpy-cross, mpremote) is missing or
   failed.
 - :class:`ResourceNotFoundError`: a package data file or configuration file is not where the
@@ -26,7 +27,7 @@ class YorError(Exception):
 
 
 class ConfigError(YorError, ValueError):
-    """A configuration problem; ``problems`` lists (key, message) pairs, ``key`` is the first key."""
+    """A configuration problem: ``problems`` lists (key, message) pairs; ``key`` is the first."""
 
     def __init__(self, problems: list[tuple[str, str]], source: str = "") -> None:
         self.problems = list(problems)
@@ -49,7 +50,7 @@ class RefusedError(YorError, ValueError):
 
 
 class CommandError(RefusedError):
-    """A command refused by a subsystem before any driver saw it; ``field`` and ``limit`` say why."""
+    """A command a subsystem refused before any driver saw it; ``field`` and ``limit`` say why."""
 
     def __init__(self, subsystem: str, field: str, value: object, limit: str) -> None:
         self.subsystem = subsystem
@@ -57,6 +58,17 @@ class CommandError(RefusedError):
         self.value = value
         self.limit = limit
         super().__init__(f"{subsystem}.{field} = {value!r} refused: {limit}")
+
+
+class UnreachableError(RefusedError):
+    """A target no IK solution or plan reaches: how far the best attempt stayed, and why."""
+
+    def __init__(self, message: str, *, pos_err_m: float, rot_err_rad: float,
+                 reason: str) -> None:
+        self.pos_err_m = pos_err_m
+        self.rot_err_rad = rot_err_rad
+        self.reason = reason
+        super().__init__(message)
 
 
 class ToolError(YorError, RuntimeError):

@@ -36,7 +36,8 @@ def package_path(package: str, relpath: str) -> Path:
     target = root.joinpath(*relpath.split("/"))
     path = Path(str(target))
     if not path.exists():
-        raise ResourceNotFoundError(f"{relpath} not found in package {package!r} (looked in {path})")
+        raise ResourceNotFoundError(
+            f"{relpath} not found in package {package!r} (looked in {path})")
     return path
 
 

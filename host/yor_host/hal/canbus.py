@@ -15,6 +15,10 @@ Drivers take a bus URL from configuration and never know whether the bus is real
 Anything else, or a URL with a missing or malformed part, raises :class:`BusUrlError` naming the
 URL; a well-formed URL python-can cannot open (no SocketCAN in this kernel, no such interface)
 raises :class:`BusOpenError` naming the URL, chained to python-can's own exception.
+
+Once open, every driver reads with :func:`drain` (never blocks) and sends with
+:func:`send_counted` (bounded wait), both counting into the driver's :class:`BusCounters`:
+failures are counted and described, never raised into a control loop.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ from typing import Any
 
 import can
 
+from yor_host.core.errors import ConfigError, DeviceError
+
 SOCKETCAND_HOSTS = {"127.0.0.1": "127.0.0.1", "localhost": "127.0.0.1"}
 FORMS = "socketcan:CHANNEL, virtual:NAME or socketcand://127.0.0.1:PORT/CHANNEL"
 
@@ -37,12 +43,30 @@ _CHANNEL = re.compile(r"[A-Za-z0-9_.\-]{1,64}")
 _SOCKETCAND = re.compile(r"socketcand://(?P<host>\[[^\]]*\]|[^:/]*)(?::(?P<port>[^/]*))?(?P<rest>/.*)?")
 
 
-class BusUrlError(ValueError):
-    """A CAN bus URL that is malformed, of an unknown kind, or refused (non-loopback host)."""
+class BusUrlError(ConfigError):
+    """A CAN bus URL that is malformed, of an unknown kind, or refused (non-loopback host).
+
+    A configuration error (the URL is a configuration value) whose one problem is keyed
+    ``bus_url``; ``str()`` is the message."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__([("bus_url", message)])
 
 
-class BusOpenError(RuntimeError):
+class BusOpenError(DeviceError):
     """A well-formed CAN bus URL that python-can failed to open."""
+
+
+@dataclass
+class BusCounters:
+    """What a driver counts on its bus (see :func:`drain` and :func:`send_counted`)."""
+
+    rx_frames: int = 0
+    tx_frames: int = 0
+    tx_errors: int = 0
+    rx_errors: int = 0
+    foreign_frames: int = 0  # frames on the bus that are not this driver's
+    last_error: str = ""
 
 
 @dataclass(frozen=True)
@@ -141,21 +165,45 @@ def open_bus(url: str, **bus_kwargs: Any) -> can.BusABC:
         raise BusOpenError(f"cannot open CAN bus {url!r} ({spec.interface}): {exc}") from exc
 
 
-def drain(bus: can.BusABC, handle: Callable[[can.Message], object],
-          max_frames: int) -> tuple[int, str]:
-    """Hand every frame already waiting on ``bus`` to ``handle``, never blocking.
+def drain(bus: can.BusABC, handle: Callable[[can.Message], object], max_frames: int,
+          stats: BusCounters, who: str = "") -> int:
+    """Hand every frame already waiting on ``bus`` to ``handle``, never blocking; returns how
+    many were read (added to ``stats.rx_frames``).
 
-    At most ``max_frames`` per call, so a flooded bus cannot starve a control loop. Returns
-    (frames read, the receive error's text or "" — a receive error ends the call).
+    At most ``max_frames`` per call, so a flooded bus cannot starve a control loop. A receive
+    error ends the call: counted in ``stats.rx_errors``, its text (after ``who``) in
+    ``stats.last_error``.
     """
     count = 0
+    error = ""
     while count < max_frames:
         try:
             msg = bus.recv(timeout=0.0)
         except (can.CanError, OSError, ValueError) as exc:
-            return count, str(exc)
+            error = str(exc)
+            break
         if msg is None:
             break
         count += 1
         handle(msg)
-    return count, ""
+    stats.rx_frames += count
+    if error:
+        stats.rx_errors += 1
+        stats.last_error = f"{who}receive failed: {error}"
+    return count
+
+
+def send_counted(bus: can.BusABC, msg: can.Message, timeout_s: float, stats: BusCounters,
+                 who: str = "") -> bool:
+    """Send one frame, waiting at most ``timeout_s``; True if sent (``stats.tx_frames``). A
+    failure returns False, counted in ``stats.tx_errors`` and described (after ``who``) in
+    ``stats.last_error``."""
+    try:
+        bus.send(msg, timeout=timeout_s)
+    except (can.CanError, OSError, ValueError) as exc:
+        stats.tx_errors += 1
+        width = 10 if msg.is_extended_id else 5
+        stats.last_error = f"{who}send {msg.arbitration_id:#0{width}x} failed: {exc}"
+        return False
+    stats.tx_frames += 1
+    return True

@@ -34,6 +34,9 @@ from typing import Any, Self
 
 import dynamixel_sdk as dxl
 
+from yor_host.core.changes import Change
+from yor_host.core.errors import DeviceError
+
 log = logging.getLogger(__name__)
 
 # -- X-series control table (Protocol 2.0) ----------------------------------------------------
@@ -177,7 +180,7 @@ MODEL_BY_NAME: dict[str, DynamixelModel] = {m.name: m for m in MODELS.values()}
 
 
 # -- errors -----------------------------------------------------------------------------------
-class GripperError(RuntimeError):
+class GripperError(DeviceError):
     """A gripper operation failed; the message says why and what to check."""
 
 
@@ -198,7 +201,10 @@ class GripperModelError(GripperError):
 
 
 class GripperRefusedError(GripperError):
-    """The servo answered with an error in its status packet (range, limit, access...)."""
+    """The servo answered with an error in its status packet (range, limit, access...).
+
+    A device error, not a :class:`~yor_host.core.errors.RefusedError`: the servo refused a
+    request on its bus; nothing on the host refused a command before it was sent."""
 
     def __init__(self, message: str, error: int) -> None:
         super().__init__(message)
@@ -214,17 +220,6 @@ class GripperHardwareError(GripperError):
 
 
 # -- data -------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Clamp:
-    """A value the driver changed before sending it, and why."""
-
-    name: str
-    requested: float
-    applied: float
-    unit: str
-    reason: str
-
-
 @dataclass
 class GripperStats:
     transactions: int = 0
@@ -334,7 +329,8 @@ class GripperDriver:
         self.firmware_version: int | None = None
         self.current_limit_ma = 0.0
         """The current limit in force (after clamping), mA."""
-        self.clamps: list[Clamp] = []
+        self.clamps: list[Change] = []
+        """The newest 50 values the driver changed before sending them (``limit`` says why)."""
         self.stats = GripperStats()
         self.alert = False
         """The last status packet carried the hardware alert bit."""
@@ -507,8 +503,7 @@ class GripperDriver:
                reason: str) -> float:
         applied = min(max(requested, lo), hi)
         if applied != requested:
-            clamp = Clamp(name, requested, applied, unit, reason)
-            self.clamps.append(clamp)
+            self.clamps.append(Change(name, requested, applied, reason))  # reason has the unit
             del self.clamps[:-50]
             log.warning("gripper %s: %s %.4g %s clamped to %.4g %s (%s)", self.dxl_id, name,
                         requested, unit, applied, unit, reason)
@@ -673,7 +668,6 @@ class GripperDriver:
 __all__ = [
     "MODELS",
     "MODEL_BY_NAME",
-    "Clamp",
     "DynamixelModel",
     "GripperCommError",
     "GripperDriver",

@@ -36,9 +36,11 @@ from typing import Final
 
 import can
 
+from yor_host.core.changes import Change
+from yor_host.core.errors import RefusedError
 from yor_host.hal import piper_frames as pf
-from yor_host.hal.canbus import drain
-from yor_host.hal.piper_frames import Clamp, PiperFrameError
+from yor_host.hal.canbus import BusCounters, drain, send_counted
+from yor_host.hal.piper_frames import PiperFrameError
 
 MAX_FRAMES_PER_SERVICE: Final[int] = 10_000  # a flooding bus cannot hold service() forever
 N: Final[int] = pf.N_JOINTS
@@ -99,19 +101,16 @@ def _apply_gripper(st: PiperState, arb: int, data: bytes | bytearray) -> None:
     st.gripper = pf.decode_gripper_feedback(arb, data)
 
 
-class PiperError(ValueError):
+class PiperError(RefusedError):
     """A command refused before sending (bad lengths, NaN/inf, bad limits); names arm and field."""
 
 
 @dataclass
-class PiperStats:
-    rx_frames: int = 0
-    tx_frames: int = 0
-    tx_errors: int = 0
-    rx_errors: int = 0
-    foreign_frames: int = 0  # not a PiPER feedback frame (incl. extended IDs, error frames)
+class PiperStats(BusCounters):
+    """The bus counters; ``foreign_frames`` counts frames that are not PiPER feedback (incl.
+    extended IDs, error frames)."""
+
     bad_frames: int = 0  # a PiPER feedback ID with the wrong length
-    last_error: str = ""
 
 
 @dataclass
@@ -227,19 +226,14 @@ class PiperDriver:
         self.stats = PiperStats()
         self.now_s = -math.inf  # the newest service() time
         self.last_command_s: dict[str, float] = {}  # command name -> host time sent
-        self.last_clamps: list[Clamp] = []  # clamps of the newest send_mit / send_joint_targets
+        self.last_clamps: list[Change] = []  # clamps of the newest send_mit / send_joint_targets
 
     # -- receiving ----------------------------------------------------------------------------
 
     def service(self, now: float) -> int:
         """Read and apply every frame waiting; returns how many were read. Never blocks."""
         self.now_s = now
-        count, error = drain(self.bus, self.handle, MAX_FRAMES_PER_SERVICE)
-        self.stats.rx_frames += count
-        if error:
-            self.stats.rx_errors += 1
-            self.stats.last_error = f"{self.name}: receive failed: {error}"
-        return count
+        return drain(self.bus, self.handle, MAX_FRAMES_PER_SERVICE, self.stats, f"{self.name}: ")
 
     def handle(self, msg: can.Message, now: float | None = None) -> bool:
         """Apply one received frame, stamped ``now`` (default: the newest ``service`` time);
@@ -285,14 +279,8 @@ class PiperDriver:
         return self._send_frame(enc.arb_id, enc.data)
 
     def _send_frame(self, arb_id: int, data: bytes) -> bool:
-        try:
-            self.bus.send(pf.to_message(arb_id, data), timeout=self.tx_timeout_s)
-        except (can.CanError, OSError, ValueError) as exc:
-            self.stats.tx_errors += 1
-            self.stats.last_error = f"{self.name}: send {arb_id:#05x} failed: {exc}"
-            return False
-        self.stats.tx_frames += 1
-        return True
+        return send_counted(self.bus, pf.to_message(arb_id, data), self.tx_timeout_s, self.stats,
+                            f"{self.name}: ")
 
     def _sent(self, what: str, now: float, frames: Sequence[pf.Encoded]) -> bool:
         ok = all([self._send(f) for f in frames])  # send every frame even if one fails
@@ -318,7 +306,7 @@ class PiperDriver:
         return self._sent("resume", now, [pf.encode_resume()])
 
     def set_mode_mit(self, now: float, speed_pct: float = 0,
-                     install_pos: int = pf.InstallPos.INVALID) -> list[Clamp]:
+                     install_pos: int = pf.InstallPos.INVALID) -> list[Change]:
         """CAN control, move mode M, MIT byte 0xAD. Re-send it with the MIT stream (the SDK's
         demo does) if the arm drops out of MIT mode."""
         enc = pf.encode_mode_mit(speed_pct, install_pos)
@@ -326,7 +314,7 @@ class PiperDriver:
         return enc.clamps
 
     def set_mode_joint(self, now: float, speed_pct: float,
-                       install_pos: int = pf.InstallPos.INVALID) -> list[Clamp]:
+                       install_pos: int = pf.InstallPos.INVALID) -> list[Change]:
         """CAN control, move mode J (joint targets, the arm's own planner) at ``speed_pct``."""
         enc = pf.encode_mode_joint(speed_pct, install_pos)
         self._sent("mode_joint", now, [enc])
@@ -334,7 +322,7 @@ class PiperDriver:
 
     def send_mit(self, now: float, q_ref: Sequence[float], qd_ref: Sequence[float],
                  kp: Sequence[float], kd: Sequence[float],
-                 tau_ff: Sequence[float]) -> list[Clamp]:
+                 tau_ff: Sequence[float]) -> list[Change]:
         """Six MIT frames (0x15A..0x15F): tau = kp (q_ref - q) + kd (qd_ref - qd) + tau_ff per
         joint on the arm. Every value is clamped to its field (tau_ff to +-8 N*m: a saturated
         feed-forward is reported, the caller lets kp carry the rest) and every clamp returned.
@@ -364,7 +352,13 @@ class PiperDriver:
         self.last_clamps = clamps
         return clamps
 
-    def send_joint_targets(self, now: float, q: Sequence[float]) -> list[Clamp]:
+    def send_mit_command(self, now: float, cmd: pf.MitCommand) -> list[Change]:
+        """One arm's :class:`~yor_host.hal.piper_frames.MitCommand`: six MIT frames, exactly as
+        :meth:`send_mit` with its five fields."""
+        return self.send_mit(now, cmd.q_ref.tolist(), cmd.qd_ref.tolist(), cmd.kp.tolist(),
+                             cmd.kd.tolist(), cmd.tau_ff.tolist())
+
+    def send_joint_targets(self, now: float, q: Sequence[float]) -> list[Change]:
         """Joint-mode targets [rad] (0x155..0x157), clamped to ``joint_limits``; NaN refused."""
         if len(q) != N:
             raise PiperError(f"PiPER {self.name}: joint targets have {len(q)} values, need {N}")
@@ -379,7 +373,7 @@ class PiperDriver:
         return clamps
 
     def send_gripper(self, now: float, width_m: float, effort_nm: float,
-                     code: int = pf.GripperCode.ENABLE, set_zero: bool = False) -> list[Clamp]:
+                     code: int = pf.GripperCode.ENABLE, set_zero: bool = False) -> list[Change]:
         """The PiPER's own gripper (0x159); YOR's grippers are Dynamixels, so rarely used."""
         try:
             enc = pf.encode_gripper(width_m, effort_nm, code, set_zero)

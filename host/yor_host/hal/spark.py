@@ -29,12 +29,15 @@ import enum
 import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Final, Protocol
+from typing import Final, TypeVar
 
 import can
 
+from yor_host.core.clock import Clock
+from yor_host.core.errors import DeviceError
 from yor_host.hal import spark_frames as sf
-from yor_host.hal.canbus import drain
+from yor_host.hal.canbus import BusCounters, drain, send_counted
+from yor_host.hal.spark_frames import ParamResult, result_name
 
 STATUS_FRAME_NAMES: Final[tuple[str, ...]] = tuple(f"STATUS_{n}" for n in range(8))
 REV_BASE_MASK: Final[int] = 0xFFFF0000  # device type | manufacturer of the 29-bit ID
@@ -52,7 +55,7 @@ _FF_SCALE: Final[float] = sf.frame("VELOCITY_SETPOINT").signal("ARBITRARY_FEEDFO
 FF_LIMIT: Final[float] = 32767 * _FF_SCALE  # the int16 field's range (about +-32)
 
 
-class SparkError(RuntimeError):
+class SparkError(DeviceError):
     """A SPARK request failed or timed out; the message names the device and what to do."""
 
 
@@ -61,24 +64,6 @@ class FeedforwardUnits(enum.IntEnum):
 
     VOLTAGE = 0
     DUTY_CYCLE = 1
-
-
-class ParamResult(enum.IntEnum):
-    """PARAMETER_WRITE_RESPONSE.RESULT_CODE (spec: 0 success ... 5 not implemented)."""
-
-    SUCCESS = 0
-    INVALID_ID = 1
-    MISMATCHED_TYPE = 2
-    ACCESS_MODE = 3
-    INVALID = 4
-    NOT_IMPLEMENTED = 5
-
-
-def result_name(code: int) -> str:
-    try:
-        return ParamResult(code).name
-    except ValueError:
-        return f"result code {code}"
 
 
 # -- typed, stamped values ----------------------------------------------------------------------
@@ -288,14 +273,11 @@ class SparkStatus:
 
 
 @dataclass
-class BusStats:
-    rx_frames: int = 0
-    tx_frames: int = 0
-    tx_errors: int = 0
-    rx_errors: int = 0
-    foreign_frames: int = 0  # not a SPARK frame, or one no controller here listens to
+class BusStats(BusCounters):
+    """The bus counters; ``foreign_frames`` counts frames that are not SPARK frames or that no
+    controller here listens to."""
+
     remote_requests_seen: int = 0  # someone else's RTR (never answered by the host)
-    last_error: str = ""
 
 
 class SparkBus:
@@ -324,14 +306,7 @@ class SparkBus:
         if msg.arbitration_id == sf.ROBORIO_HEARTBEAT_ID:
             raise SparkError("refusing to send the roboRIO heartbeat 0x01011840: a SPARK that "
                              "locks to it ignores the Secondary Heartbeat until power-cycled")
-        try:
-            self.bus.send(msg, timeout=self.tx_timeout_s)
-        except (can.CanError, OSError, ValueError) as exc:
-            self.stats.tx_errors += 1
-            self.stats.last_error = f"send {msg.arbitration_id:#010x} failed: {exc}"
-            return False
-        self.stats.tx_frames += 1
-        return True
+        return send_counted(self.bus, msg, self.tx_timeout_s, self.stats)
 
     def service(self, now_s: float) -> int:
         """Read and dispatch every frame waiting; returns how many were read. Never blocks."""
@@ -342,12 +317,7 @@ class SparkBus:
             for tap in self.on_frame:
                 tap(msg, now_s)
 
-        count, error = drain(self.bus, handle, MAX_FRAMES_PER_SERVICE)
-        self.stats.rx_frames += count
-        if error:
-            self.stats.rx_errors += 1
-            self.stats.last_error = f"receive failed: {error}"
-        return count
+        return drain(self.bus, handle, MAX_FRAMES_PER_SERVICE, self.stats)
 
     def _dispatch(self, msg: can.Message, now_s: float) -> None:
         if not msg.is_extended_id or msg.is_error_frame:
@@ -585,13 +555,7 @@ class SparkController:
 
 # -- bounded waits --------------------------------------------------------------------------
 
-
-class Clock(Protocol):
-    """Time for the blocking helpers: real time on the robot, the simulator in lock-step."""
-
-    def now(self) -> float: ...
-
-    def sleep(self, dt_s: float) -> None: ...
+_Reply = TypeVar("_Reply", bound=Stamped)
 
 
 @dataclass
@@ -606,29 +570,41 @@ class SparkClient:
     period_s: float = 0.005
     background: list[Callable[[float], None]] = field(default_factory=list)
 
+    def _tick(self) -> float:
+        """Read the bus and run the background jobs once; returns the time it did so."""
+        now = self.clock.now()
+        self.bus.service(now)
+        for job in self.background:
+            job(now)
+        return now
+
     def spin(self, duration_s: float) -> None:
         end = self.clock.now() + duration_s
-        while True:
-            now = self.clock.now()
-            self.bus.service(now)
-            for job in self.background:
-                job(now)
-            if now >= end:
-                return
+        while self._tick() < end:
             self.clock.sleep(self.period_s)
 
     def wait_until(self, pred: Callable[[], bool], timeout_s: float, what: str) -> None:
         end = self.clock.now() + timeout_s
         while True:
-            now = self.clock.now()
-            self.bus.service(now)
-            for job in self.background:
-                job(now)
+            now = self._tick()
             if pred():
                 return
             if now >= end:
                 raise SparkError(f"timed out after {timeout_s:.2f} s waiting for {what}")
             self.clock.sleep(self.period_s)
+
+    def _reply(self, newest: Callable[[], _Reply | None], seq: int, timeout_s: float,
+               what: str) -> _Reply:
+        """Wait (bounded) for a reply received after receive sequence ``seq`` (the one
+        ``newest()`` returns); SparkError naming ``what`` on timeout."""
+        def fresh() -> _Reply | None:
+            r = newest()
+            return r if r is not None and r.seq > seq else None
+
+        self.wait_until(lambda: fresh() is not None, timeout_s, what)
+        got = fresh()
+        assert got is not None
+        return got
 
     def write_parameter(self, ctrl: SparkController, param: int | str, value: object,
                         timeout_s: float = 0.2, check: bool = True) -> ParamWriteResult:
@@ -637,10 +613,8 @@ class SparkClient:
         p = sf.parameter(param)
         raw = sf.pack_parameter_value(p.id, value)
         seq = ctrl.write_parameter_raw(p.id, raw)
-        self.wait_until(lambda: ctrl.write_result_after(p.id, seq) is not None, timeout_s,
-                        f"{ctrl.label} to answer the write of parameter {p.id} ({p.name})")
-        got = ctrl.write_result_after(p.id, seq)
-        assert got is not None
+        got = self._reply(lambda: ctrl.write_results.get(p.id), seq, timeout_s,
+                          f"{ctrl.label} to answer the write of parameter {p.id} ({p.name})")
         if check and not got.ok:
             raise SparkError(f"{ctrl.label}: write of parameter {p.id} ({p.name}) = {value!r} "
                              f"refused: {got.result}")
@@ -654,23 +628,14 @@ class SparkClient:
                        timeout_s: float = 0.2) -> ParamValue:
         p = sf.parameter(param)
         seq = ctrl.request_parameter(p.id)
-        self.wait_until(lambda: ctrl.parameter_after(p.id, seq) is not None, timeout_s,
-                        f"{ctrl.label} to answer the read of parameter {p.id} ({p.name})")
-        got = ctrl.parameter_after(p.id, seq)
-        assert got is not None
-        return got
+        return self._reply(lambda: ctrl.params.get(p.id), seq, timeout_s,
+                           f"{ctrl.label} to answer the read of parameter {p.id} ({p.name})")
 
     def persist(self, ctrl: SparkController, timeout_s: float = 1.5) -> CodeReply:
         """PERSIST_PARAMETERS and wait for its response (REV: may take up to a second)."""
         seq = ctrl.persist()
-
-        def done() -> bool:
-            r = ctrl.persist_result
-            return r is not None and r.seq > seq
-
-        self.wait_until(done, timeout_s, f"{ctrl.label} to confirm persisting its parameters")
-        got = ctrl.persist_result
-        assert got is not None
+        got = self._reply(lambda: ctrl.persist_result, seq, timeout_s,
+                          f"{ctrl.label} to confirm persisting its parameters")
         if got.result_code != 0:
             raise SparkError(f"{ctrl.label}: persisting parameters failed: result code "
                              f"{got.result_code}")
@@ -678,12 +643,6 @@ class SparkClient:
 
     def firmware_version(self, ctrl: SparkController, timeout_s: float = 0.2) -> FirmwareVersion:
         seq = ctrl.request_firmware_version()
-
-        def done() -> bool:
-            r = ctrl.firmware
-            return r is not None and r.seq > seq
-
-        self.wait_until(done, timeout_s, f"{ctrl.label} to report its firmware version "
-                        "(firmware 24.x or no answer: update to 25+ with REV Hardware Client)")
-        assert ctrl.firmware is not None
-        return ctrl.firmware
+        return self._reply(lambda: ctrl.firmware, seq, timeout_s,
+                           f"{ctrl.label} to report its firmware version (firmware 24.x or no "
+                           "answer: update to 25+ with REV Hardware Client)")

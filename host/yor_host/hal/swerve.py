@@ -28,9 +28,11 @@ from typing import Final
 
 import can
 
+from yor_host.commands import Feedback
 from yor_host.hal.spark import SparkBus, SparkController, heartbeat_message
 from yor_host.hal.swerve_config import FEEDBACK_STATUS, Role, SwerveConfig
-from yor_host.nav.kinematics import (
+from yor_host.kinematics.se2 import wrap_angle
+from yor_host.kinematics.swerve import (
     ChassisSpeeds,
     ModulePosition,
     ModuleState,
@@ -39,9 +41,7 @@ from yor_host.nav.kinematics import (
     desaturate,
     discretize,
     optimize,
-    wrap_angle,
 )
-from yor_host.safety.supervisor import Feedback
 
 TWO_PI: Final[float] = 2.0 * math.pi
 FRAMES_PER_TICK: Final[int] = 9  # 4 velocity + 4 position setpoints + 1 Secondary Heartbeat

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
-from yor_host.config import ConfigError
+from yor_host.core.errors import ConfigError
 from yor_host.hal import canload
 from yor_host.hal import spark_frames as sf
 

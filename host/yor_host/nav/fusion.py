@@ -34,10 +34,9 @@ import numpy as np
 import numpy.typing as npt
 from filterpy.kalman import ExtendedKalmanFilter  # type: ignore[import-untyped]
 
-from yor_host.nav.kinematics import Twist2d, wrap_angle
-from yor_host.nav.odometry import SE2
-from yor_host.nav.params import FusionError as FusionError
-from yor_host.nav.params import FusionParams as FusionParams
+from yor_host.config.nav_params import FusionError as FusionError
+from yor_host.config.nav_params import FusionParams as FusionParams
+from yor_host.kinematics.se2 import SE2, Twist2d, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
 

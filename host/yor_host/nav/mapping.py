@@ -18,8 +18,8 @@ Pipeline (the paper's "SLAM and navigation details"):
      blends it into a live layer at 10 Hz -- lethal cells at once, the rest by linear
      interpolation -- and the planner gets max(global, live).
 
-Parameters: ``MappingParams`` and ``LocalMapParams`` (defined in ``yor_host.nav.params``, set in
-robot.toml's ``[nav.mapping]`` / ``[nav.local_map]``).
+Parameters: ``MappingParams`` and ``LocalMapParams`` (defined in
+``yor_host.config.nav_params``, set in robot.toml's ``[nav.mapping]`` / ``[nav.local_map]``).
 
 Grid convention: ``grid[iy, ix]``; cell (ix, iy) covers world x in
 [origin_x + ix * res, origin_x + (ix + 1) * res) and likewise for y.
@@ -35,10 +35,10 @@ import numpy.typing as npt
 from scipy import ndimage  # type: ignore[import-untyped]
 from scipy.spatial import cKDTree  # type: ignore[import-untyped]
 
-from yor_host.nav.params import LETHAL_COST as LETHAL_COST
-from yor_host.nav.params import LocalMapParams as LocalMapParams
-from yor_host.nav.params import MappingError as MappingError
-from yor_host.nav.params import MappingParams as MappingParams
+from yor_host.config.nav_params import LETHAL_COST as LETHAL_COST
+from yor_host.config.nav_params import LocalMapParams as LocalMapParams
+from yor_host.config.nav_params import MappingError as MappingError
+from yor_host.config.nav_params import MappingParams as MappingParams
 
 FloatArray = npt.NDArray[np.float64]
 KeyArray = npt.NDArray[np.int64]

@@ -11,7 +11,7 @@ One object ties the planner and the tracker together as step functions with expl
   terminates once the robot is within 0.02 m of the goal"), to the two-stage docking
   (translation to 2 cm, then heading to 0.04 rad).
 
-The output is a `BaseCommand` for the supervisor, submitted as `Source.NAVIGATION` (the
+The output is a `ChassisSpeeds` for the supervisor, submitted as `Source.NAVIGATION` (the
 navigation caps, acceleration limits, watchdog and teleop takeover apply there; the tracker's own
 caps are the paper's 0.35 m/s and 1.0 rad/s). The navigator stops the base -- a zero command, which
 the supervisor turns into its deceleration -- whenever it cannot vouch for the motion: no path,
@@ -28,12 +28,11 @@ from enum import Enum
 import numpy as np
 import numpy.typing as npt
 
-from yor_host.nav.kinematics import ChassisSpeeds
-from yor_host.nav.odometry import SE2
-from yor_host.nav.params import NavigatorError, NavigatorParams
+from yor_host.config.nav_params import NavigatorError, NavigatorParams
+from yor_host.kinematics.se2 import SE2
+from yor_host.kinematics.swerve import ChassisSpeeds
 from yor_host.nav.planner import GridGeometry, Path, PlannerParams, Reason, ReplanEvent, Replanner
 from yor_host.nav.tracker import Docking, PurePursuit, TrackerParams
-from yor_host.safety.base import BaseCommand
 
 FloatMap = npt.NDArray[np.float32]
 
@@ -173,12 +172,12 @@ class Navigator:
         self._last_step = now
         return dt
 
-    def _stop(self, reason: str) -> BaseCommand:
+    def _stop(self, reason: str) -> ChassisSpeeds:
         self.stop_reason = reason
         self.pursuit.reset()
-        return BaseCommand()
+        return ChassisSpeeds()
 
-    def step(self, pose: SE2, now: float, pose_stamp: float | None = None) -> BaseCommand:
+    def step(self, pose: SE2, now: float, pose_stamp: float | None = None) -> ChassisSpeeds:
         """One tracking step: the body-frame command for the supervisor."""
         _finite_time("now", now)
         dt = self._dt(now)
@@ -217,8 +216,8 @@ class Navigator:
         return _command(cmd)
 
 
-def _command(speeds: ChassisSpeeds) -> BaseCommand:
-    return BaseCommand(speeds.vx_mps, speeds.vy_mps, speeds.omega_radps)
+def _command(speeds: ChassisSpeeds) -> ChassisSpeeds:
+    return ChassisSpeeds(speeds.vx_mps, speeds.vy_mps, speeds.omega_radps)
 
 
 __all__ = ["NavGoal", "NavPhase", "NavStatus", "Navigator", "NavigatorError", "NavigatorParams"]

@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 import pyastar2d  # type: ignore[import-untyped]
 
-from yor_host.nav.params import PlannerParams as PlannerParams
+from yor_host.config.nav_params import PlannerParams as PlannerParams
 
 Cell = tuple[int, int]
 FloatMap = npt.NDArray[np.float32]

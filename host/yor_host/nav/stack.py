@@ -12,7 +12,7 @@ the simulator and the robot drive the same code:
   pose; integrated into the voxel map while mapping (5 Hz, gated by the pose quality), and every
   live cloud becomes the local cost map fused into the planner's map at 10 Hz. Every fused
   update reaches the navigator, which re-plans at once when its path is blocked;
-* `step(now)` -- the navigator's 50 Hz tracking step: the `BaseCommand` to submit to the
+* `step(now)` -- the navigator's 50 Hz tracking step: the `ChassisSpeeds` to submit to the
   supervisor as `Source.NAVIGATION`.
 
 The global map is rebuilt from the voxel map after each accepted frame while `mapping` is on;
@@ -29,6 +29,8 @@ import numpy as np
 import numpy.typing as npt
 
 from yor_host.config import NavConfig
+from yor_host.kinematics.se2 import SE2
+from yor_host.kinematics.swerve import ChassisSpeeds
 from yor_host.nav.fusion import PoseFusion
 from yor_host.nav.mapping import (
     FREE,
@@ -41,9 +43,7 @@ from yor_host.nav.mapping import (
     transform_points,
 )
 from yor_host.nav.navigator import Navigator, NavigatorParams
-from yor_host.nav.odometry import SE2
 from yor_host.nav.planner import GridGeometry
-from yor_host.safety.base import BaseCommand
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -147,7 +147,7 @@ class NavStack:
 
     # -- output ------------------------------------------------------------------------------
 
-    def step(self, now: float) -> BaseCommand:
+    def step(self, now: float) -> ChassisSpeeds:
         return self.navigator.step(self.fusion.pose, now, pose_stamp=self.fusion.stamp)
 
     @property

@@ -26,10 +26,10 @@ from collections.abc import Sequence
 from enum import Enum
 from typing import NamedTuple
 
-from yor_host.nav.kinematics import ChassisSpeeds, wrap_angle
-from yor_host.nav.odometry import SE2
-from yor_host.nav.params import TrackerError as TrackerError
-from yor_host.nav.params import TrackerParams as TrackerParams
+from yor_host.config.nav_params import TrackerError as TrackerError
+from yor_host.config.nav_params import TrackerParams as TrackerParams
+from yor_host.kinematics.se2 import SE2, wrap_angle
+from yor_host.kinematics.swerve import ChassisSpeeds
 
 
 def _check_dt(dt_s: float) -> float:

@@ -11,7 +11,7 @@ model and sends the stiffness law as MIT commands; feed-forward saturation and e
 encoder makes are reported. The arm's stop holds its current pose with stiffness and gravity:
 never zero torque, never a disable (a disabled PiPER falls).
 
-Park and disable (:mod:`yor_host.arm.park`). ``ArmCommand.park()``, streamed like any target,
+Park and disable (:mod:`yor_host.safety.park`). ``ArmCommand.park()``, streamed like any target,
 plans (Ruckig, the joint limits) to the approach pose above the arm's park rest, then to the seat
 (the park pose pressed onto the rest); its targets are checked like any (limits, collision with
 everything but the arm's own rest). ``ArmCommand.disable_parked()`` is the only way the PiPER's
@@ -28,61 +28,50 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
-from yor_host.arm import park as pk
-from yor_host.arm.controller import ArmController, UnreachableTargetError
 from yor_host.arm.stiffness import MitCommand
-from yor_host.arm.trajectory import TrajectoryError
+from yor_host.commands import ARM_HOLD, ARM_PARK, ArmCommand, Feedback, Source
+from yor_host.config.arms import JointLimits
+from yor_host.core.changes import Change
+from yor_host.core.errors import CommandError, RefusedError, UnreachableError
 from yor_host.hal.piper import GROUPS, PiperDriver
-from yor_host.safety.limits import Change
-from yor_host.safety.supervisor import (
-    CommandError,
-    Feedback,
-    Source,
-    State,
-    Supervisor,
-    SupervisorError,
-)
+from yor_host.safety import park as pk
+from yor_host.safety.supervisor import State, Supervisor, SupervisorError
 
-ArmKind = Literal["joint", "task", "hold", "park", "disable"]
 MOVING_RADPS = 0.05
 # The frames a feedback sample stands for: joint angles and motor speeds (what the law uses).
 _STAMP_IDS = (*GROUPS["joints"], *GROUPS["high_speed"])
 
 
-@dataclass(frozen=True)
-class ArmCommand:
-    kind: ArmKind
-    q: tuple[float, ...] = ()  # joint target [rad] (6,)
-    pos: tuple[float, ...] = ()  # task target position [m] (3,), relative to lift_top
-    quat: tuple[float, ...] = ()  # task target orientation, wxyz (4,)
 
-    @staticmethod
-    def joint(q: Sequence[float]) -> ArmCommand:
-        return ArmCommand("joint", q=tuple(float(x) for x in q))
-
-    @staticmethod
-    def task(pos: Sequence[float], quat_wxyz: Sequence[float]) -> ArmCommand:
-        return ArmCommand("task", pos=tuple(float(x) for x in pos),
-                          quat=tuple(float(x) for x in quat_wxyz))
-
-    @staticmethod
-    def park() -> ArmCommand:
-        """Onto the park rest (approach, then seat); stream it like a target."""
-        return ARM_PARK
-
-    @staticmethod
-    def disable_parked() -> ArmCommand:
-        """Disable the motors (0x471) of an arm seated and at rest on its park rest."""
-        return ARM_DISABLE
+class _TaskSolution(Protocol):
+    @property
+    def q(self) -> npt.ArrayLike: ...
 
 
-ARM_HOLD = ArmCommand("hold")
-ARM_PARK = ArmCommand("park")
-ARM_DISABLE = ArmCommand("disable")
+class ArmControl(Protocol):
+    """What the arm subsystem needs from its controller (``yor_host.arm.controller.ArmController``:
+    Ruckig planning, gravity, the stiffness law). Refusals raise ``RefusedError`` (a task target no
+    IK reaches: ``UnreachableError``); nothing here is sent until the supervisor steps it."""
+
+    limits: JointLimits
+
+    @property
+    def trajectory_done(self) -> bool: ...
+
+    def solve_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike) -> _TaskSolution: ...
+
+    def set_joint_target(self, q_target: npt.ArrayLike) -> None: ...
+
+    def hold(self, now_s: float, q: npt.ArrayLike, qd: npt.ArrayLike,
+             lift_travel_m: float) -> MitCommand: ...
+
+    def step(self, now_s: float, q: npt.ArrayLike, qd: npt.ArrayLike,
+             lift_travel_m: float) -> MitCommand: ...
 
 
 @dataclass(frozen=True)
@@ -99,7 +88,7 @@ class ArmSubsystem:
     name: str  # "arm_left" / "arm_right"
     side: str  # "left" / "right"
     driver: PiperDriver
-    controller: ArmController
+    controller: ArmControl
     feedback_timeout_s: float
     collision_check: Callable[[np.ndarray], list[str]] | None = None
     lift_travel_m: Callable[[], float] = lambda: 0.0
@@ -161,11 +150,10 @@ class ArmSubsystem:
                     raise CommandError(self.name, nm, v, "must be finite")
             try:
                 res = self.controller.solve_task_target(command.pos, command.quat)
-            except UnreachableTargetError as e:
-                r = e.result
+            except UnreachableError as e:
                 raise CommandError(self.name, "target", command.pos,
-                                   f"not reachable: IK residual {r.pos_err_m * 1000:.1f} mm / "
-                                   f"{math.degrees(r.rot_err_rad):.2f} deg ({r.reason})") from e
+                                   f"not reachable: IK residual {e.pos_err_m * 1000:.1f} mm / "
+                                   f"{math.degrees(e.rot_err_rad):.2f} deg ({e.reason})") from e
             q = np.asarray(res.q)
         else:
             raise CommandError(self.name, "kind", command.kind,
@@ -234,15 +222,15 @@ class ArmSubsystem:
         target = None
         if from_rest or self._active is not command or not self.park_phase:
             self.park_phase, target = "approach", pk.approach_pose(self.side)
-        elif self.park_phase == "approach" and self.controller.traj.done:
+        elif self.park_phase == "approach" and self.controller.trajectory_done:
             self.park_phase, target = "seat", pk.seat_pose(self.side)
-        elif self.park_phase == "seat" and self.controller.traj.done:
+        elif self.park_phase == "seat" and self.controller.trajectory_done:
             self.park_phase = "seated"
             self.events.append(f"{now_s:.3f} s: seated on the park rest")
         if target is not None:
             try:
                 self.controller.set_joint_target(target)
-            except TrajectoryError as e:
+            except RefusedError as e:
                 changes.append(Change("park", float("nan"), float("nan"), str(e)))
                 self.park_phase = ""
                 self._active = None
@@ -300,7 +288,7 @@ class ArmSubsystem:
                     target = self._solved[command]
                 try:
                     self.controller.set_joint_target(target)
-                except TrajectoryError as e:
+                except RefusedError as e:
                     changes.append(Change("target", float("nan"), float("nan"), str(e)))
                     mit = self.controller.hold(now_s, q, qd, self.lift_travel_m())
                     self._active = None

@@ -14,31 +14,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Protocol
 
+from yor_host.commands import Feedback, Source
 from yor_host.config import BaseConfig
-from yor_host.nav.kinematics import ChassisSpeeds
+from yor_host.core.changes import Change
+from yor_host.core.errors import CommandError
+from yor_host.kinematics.swerve import ChassisSpeeds
 from yor_host.safety.limits import (
     Cap,
-    Change,
     cap_abs,
     cap_translation,
     limit_rate,
     limit_rate_2d,
     most_restrictive,
 )
-from yor_host.safety.supervisor import CommandError, Feedback, Source
 
-
-@dataclass(frozen=True)
-class BaseCommand:
-    vx_mps: float = 0.0
-    vy_mps: float = 0.0
-    omega_radps: float = 0.0
-
-
-BASE_STOP = BaseCommand()
+BASE_STOP = ChassisSpeeds()
 
 
 class BaseDriver(Protocol):
@@ -95,19 +87,19 @@ class BaseSubsystem:
         self.feedback_timeout_s = cfg.feedback_timeout_s
         self._lift_height = lift_height_m
         self._lift_range = lift_range_m
-        self._last = BaseCommand()
+        self._last = ChassisSpeeds()
         # Set from `yor swerve verify` at start-up: the base refuses to enable until its eight
         # controllers answered as configured (wrong IDs are a known cause of wild motion).
         self.verification_problem = "controllers not verified yet (yor swerve verify)"
         self.stopping_time_s = max(cfg.nav_v_max_mps / cfg.decel_max_mps2,
                                    cfg.nav_yaw_rate_max_radps / cfg.yaw_decel_max_radps2)
 
-    def stop_command(self) -> BaseCommand:
+    def stop_command(self) -> ChassisSpeeds:
         return BASE_STOP
 
     def check(self, command: object) -> None:
-        if not isinstance(command, BaseCommand):
-            raise CommandError(self.name, "command", command, "not a BaseCommand")
+        if not isinstance(command, ChassisSpeeds):
+            raise CommandError(self.name, "command", command, "not a ChassisSpeeds")
         for field in ("vx_mps", "vy_mps", "omega_radps"):
             v = getattr(command, field)
             if not math.isfinite(v):
@@ -118,8 +110,8 @@ class BaseSubsystem:
         h = self._lift_height() if self._lift_height is not None else None
         return translation_cap(self.cfg, source, h, self._lift_range)
 
-    def limit(self, command: BaseCommand, now_s: float, dt_s: float, from_rest: bool,
-              source: Source) -> tuple[BaseCommand, list[Change]]:
+    def limit(self, command: ChassisSpeeds, now_s: float, dt_s: float, from_rest: bool,
+              source: Source) -> tuple[ChassisSpeeds, list[Change]]:
         c = self.cfg
         cap = self.translation_cap(source)
         (vx, vy), changes = cap_translation(command.vx_mps, command.vy_mps, cap.value,
@@ -128,23 +120,23 @@ class BaseSubsystem:
         w, more = cap_abs("omega_radps", command.omega_radps, yaw_cap,
                           limit=f"yaw rate cap {yaw_cap:g} rad/s")
         changes += more
-        prev = BaseCommand() if from_rest else self._last
+        prev = ChassisSpeeds() if from_rest else self._last
         (vx, vy), more = limit_rate_2d(prev.vx_mps, prev.vy_mps, vx, vy, c.accel_max_mps2, dt_s,
                                        limit=f"base acceleration cap {c.accel_max_mps2:g} m/s^2")
         changes += more
         w, more = limit_rate("omega_radps", prev.omega_radps, w, c.yaw_accel_max_radps2, dt_s,
                              limit=f"yaw acceleration cap {c.yaw_accel_max_radps2:g} rad/s^2")
         changes += more
-        out = BaseCommand(vx, vy, w)
+        out = ChassisSpeeds(vx, vy, w)
         self._last = out
         return out, changes
 
-    def send(self, command: BaseCommand, now_s: float) -> None:
+    def send(self, command: ChassisSpeeds, now_s: float) -> None:
         self.driver.drive(ChassisSpeeds(command.vx_mps, command.vy_mps, command.omega_radps),
                           now_s)
 
     def send_stop(self, now_s: float, hard: bool = False,
-                  dt_s: float | None = None) -> BaseCommand:
+                  dt_s: float | None = None) -> ChassisSpeeds:
         """Decelerate to rest at the configured deceleration, modules keeping their heading.
 
         Returns what was sent this step (a ramp, not a jump to zero). Once at rest: while the
@@ -158,7 +150,7 @@ class BaseSubsystem:
         last = self._last
         (vx, vy), _ = limit_rate_2d(last.vx_mps, last.vy_mps, 0.0, 0.0, c.decel_max_mps2, dt)
         w, _ = limit_rate("omega_radps", last.omega_radps, 0.0, c.yaw_decel_max_radps2, dt)
-        self._last = BaseCommand(vx, vy, w)
+        self._last = ChassisSpeeds(vx, vy, w)
         if hard and self._last == BASE_STOP and last == BASE_STOP:
             self.driver.send_disable(now_s)
         else:
@@ -179,5 +171,5 @@ class BaseSubsystem:
         self.driver.clear_faults(now_s)
 
     @property
-    def last_output(self) -> BaseCommand:
+    def last_output(self) -> ChassisSpeeds:
         return self._last

@@ -11,39 +11,17 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Literal
 
-from yor_host.config import LiftConfig
+from yor_host.commands import LIFT_STOP, Feedback, LiftCommand, Source
+from yor_host.config import LiftConfig, ceilings
+from yor_host.core.changes import Change
+from yor_host.core.errors import CommandError
 from yor_host.hal.lift import LiftDriver, LiftError, result_text
-from yor_host.safety import ceilings
-from yor_host.safety.limits import Change, cap_abs, limit_rate
-from yor_host.safety.supervisor import CommandError, Feedback, Source
+from yor_host.safety.limits import cap_abs, limit_rate
 
-LiftKind = Literal["velocity", "move", "home", "stop"]
 STOP_RESEND_S = 0.0  # while stopping, STOP is re-sent every step until telemetry confirms it
 MOTION_STATES = ("homing", "moving", "velocity")
 
-
-@dataclass(frozen=True)
-class LiftCommand:
-    kind: LiftKind
-    value: float = 0.0  # m/s for velocity, shoulder height in m for move
-
-    @staticmethod
-    def velocity(v_mps: float) -> LiftCommand:
-        return LiftCommand("velocity", v_mps)
-
-    @staticmethod
-    def move_to(height_m: float) -> LiftCommand:
-        return LiftCommand("move", height_m)
-
-    @staticmethod
-    def home() -> LiftCommand:
-        return LiftCommand("home")
-
-
-LIFT_STOP = LiftCommand("stop")
 
 
 class LiftSubsystem:
@@ -81,14 +59,14 @@ class LiftSubsystem:
         if command.kind not in ("velocity", "move", "home", "stop"):
             raise CommandError(self.name, "kind", command.kind,
                                "one of velocity, move, home, stop")
-        v = command.value
-        if not math.isfinite(v):
-            field = "velocity_mps" if command.kind == "velocity" else "height_m"
-            raise CommandError(self.name, field, v, "must be finite")
+        for field, v in (("velocity_mps", command.v_mps), ("height_m", command.height_m)):
+            if not math.isfinite(v):
+                raise CommandError(self.name, field, v, "must be finite")
         c = self.cfg
-        if command.kind == "move" and not c.operating_height_min_m <= v <= c.operating_height_max_m:
+        h = command.height_m
+        if command.kind == "move" and not c.operating_height_min_m <= h <= c.operating_height_max_m:
             raise CommandError(
-                self.name, "height_m", v,
+                self.name, "height_m", h,
                 f"outside the operating range [{c.operating_height_min_m:.3f}, "
                 f"{c.operating_height_max_m:.3f}] m (lift.operating_height_min_m / "
                 "lift.operating_height_max_m)")
@@ -99,25 +77,25 @@ class LiftSubsystem:
             self._last_v = 0.0
             return command, []
         prev = 0.0 if from_rest else self._last_v
-        v, changes = cap_abs("velocity_mps", command.value, self.speed_cap_mps,
+        v, changes = cap_abs("velocity_mps", command.v_mps, self.speed_cap_mps,
                              limit=f"lift speed cap {self.speed_cap_mps:g} m/s "
                                    "(lift.speed_max_mm_s)")
         v, more = limit_rate("velocity_mps", prev, v, self.cfg.accel_mps2, max(dt_s, 1e-3),
                              limit=f"lift acceleration cap {self.cfg.accel_mps2:g} m/s^2 "
                                    "(lift.accel_mm_s2)")
         self._last_v = v
-        return LiftCommand("velocity", v), changes + more
+        return LiftCommand.velocity(v), changes + more
 
     def send(self, command: LiftCommand, now_s: float) -> None:
         self._stopping = False
         drv = self.driver
         try:
             if command.kind == "velocity":
-                drv.set_velocity(command.value, now_s)  # every tick: it expires in the firmware
+                drv.set_velocity(command.v_mps, now_s)  # every tick: it expires in the firmware
                 self._sent_target = None
             elif command != self._sent_target:  # targets and homing are edge-triggered
                 if command.kind == "move":
-                    seq = drv.move_to_travel(self.cfg.height_to_travel_m(command.value), now_s)
+                    seq = drv.move_to_travel(self.cfg.height_to_travel_m(command.height_m), now_s)
                 else:
                     seq = drv.home(now_s)
                 self._sent_target = command

@@ -9,16 +9,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from yor_host.commands import LIFT_STOP, LiftCommand, Source
 from yor_host.config import RobotConfig
 from yor_host.hal.lift import Clock, LiftDriver, LiftError
-from yor_host.safety.lift import LIFT_STOP, LiftCommand, LiftSubsystem
-from yor_host.safety.supervisor import (
-    Output,
-    Source,
-    Supervisor,
-    SupervisorConfig,
-    SupervisorError,
-)
+from yor_host.safety.lift import LiftSubsystem
+from yor_host.safety.supervisor import Output, Supervisor, SupervisorConfig, SupervisorError
 
 
 def supervisor_config(cfg: RobotConfig) -> SupervisorConfig:

@@ -34,8 +34,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from yor_host.commands import Feedback, Source
+from yor_host.core.changes import Change
+from yor_host.core.errors import CommandError, RefusedError
 from yor_host.safety.estop import EStopLatch
-from yor_host.safety.limits import Change
 
 log = logging.getLogger(__name__)
 
@@ -47,45 +49,8 @@ class State(enum.Enum):
     ESTOPPED = "estopped"
 
 
-class Source(enum.IntEnum):
-    """Command sources; lower value = higher priority."""
-
-    TELEOP = 1  # an operator: gamepad, Quest controllers, the CLI
-    NAVIGATION = 2
-    POLICY = 3
-
-
-class CommandError(ValueError):
-    """A command refused before any driver saw it; ``field`` and ``limit`` say why."""
-
-    def __init__(self, subsystem: str, field: str, value: object, limit: str) -> None:
-        self.subsystem = subsystem
-        self.field = field
-        self.value = value
-        self.limit = limit
-        super().__init__(f"{subsystem}.{field} = {value!r} refused: {limit}")
-
-
-class SupervisorError(RuntimeError):
+class SupervisorError(RefusedError):
     """A request to the supervisor (enable, reset) that could not be granted; says why."""
-
-
-@dataclass(frozen=True)
-class Feedback:
-    """One feedback sample from a device, as its subsystem reports it.
-
-    ``device_stamp`` increases on the device (its own clock or sequence); ``boot_id`` changes when
-    the device restarts, which restarts the stamp sequence.
-    """
-
-    device: str
-    arrival_s: float
-    device_stamp: float
-    boot_id: int = 0
-    estop_input: bool | None = None
-    supply_v: float | None = None
-    faults: tuple[str, ...] = ()
-    moving: bool = False
 
 
 class Subsystem(Protocol):

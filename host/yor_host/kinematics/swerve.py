@@ -44,6 +44,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final
 
+from yor_host.kinematics.se2 import (
+    KinematicsError,
+    Twist2d,
+    finite,
+    log_coefficient,
+    wrap_angle,
+)
+
 # -- YOR's geometry (paper, Sec. "Kinematics and Control": "half-width W=0.152 m and half-length
 # L=0.106 m"); mechanical facts of the frame, not tunables.
 YOR_HALF_WIDTH_M: Final[float] = 0.152
@@ -56,29 +64,6 @@ ZERO_SPEED_TOL_MPS: Final[float] = 1e-9
 
 _TAU: Final[float] = 2.0 * math.pi
 _HALF_PI: Final[float] = 0.5 * math.pi
-# Below this angle [rad] the SE(2) coefficients use their Taylor series (exact to double precision).
-_SERIES_BELOW_RAD: Final[float] = 1e-6
-
-
-class KinematicsError(ValueError):
-    """Bad kinematics input; `field` names the offending input when there is one."""
-
-    def __init__(self, message: str, field: str | None = None) -> None:
-        self.field = field
-        super().__init__(message)
-
-
-def _finite(field: str, value: float) -> float:
-    if not math.isfinite(value):
-        raise KinematicsError(f"{field} = {value!r} is not finite", field=field)
-    return value
-
-
-def wrap_angle(angle_rad: float) -> float:
-    """`angle_rad` wrapped to (-pi, pi]."""
-    _finite("angle_rad", angle_rad)
-    wrapped = math.remainder(angle_rad, _TAU)  # in [-pi, pi]
-    return math.pi if wrapped <= -math.pi else wrapped
 
 
 # -- value types -----------------------------------------------------------------------------------
@@ -86,16 +71,23 @@ def wrap_angle(angle_rad: float) -> float:
 
 @dataclass(frozen=True, slots=True)
 class ChassisSpeeds:
-    """Base twist rate, REP-103 base frame: vx [m/s] forward, vy [m/s] left, omega [rad/s] CCW."""
+    """Base twist rate, REP-103 base frame: vx [m/s] forward, vy [m/s] left, omega [rad/s] CCW.
+
+    The base's one velocity type: the command every source sends the supervisor, what the
+    supervisor's limits return, and what the swerve driver turns into module states. A plain value:
+    whoever consumes it checks it (the supervisor names the non-finite field and refuses it; the
+    kinematics raise :class:`KinematicsError`).
+    """
 
     vx_mps: float = 0.0
     vy_mps: float = 0.0
     omega_radps: float = 0.0
 
-    def __post_init__(self) -> None:
-        _finite("ChassisSpeeds.vx_mps", self.vx_mps)
-        _finite("ChassisSpeeds.vy_mps", self.vy_mps)
-        _finite("ChassisSpeeds.omega_radps", self.omega_radps)
+    def require_finite(self) -> None:
+        """KinematicsError naming the first non-finite field (the kinematics refuse those)."""
+        finite("ChassisSpeeds.vx_mps", self.vx_mps)
+        finite("ChassisSpeeds.vy_mps", self.vy_mps)
+        finite("ChassisSpeeds.omega_radps", self.omega_radps)
 
     def discretize(self, dt_s: float) -> ChassisSpeeds:
         """See `discretize`."""
@@ -113,8 +105,8 @@ class ModuleState:
     angle_rad: float
 
     def __post_init__(self) -> None:
-        _finite("ModuleState.speed_mps", self.speed_mps)
-        _finite("ModuleState.angle_rad", self.angle_rad)
+        finite("ModuleState.speed_mps", self.speed_mps)
+        finite("ModuleState.angle_rad", self.angle_rad)
 
     def velocity_xy(self) -> tuple[float, float]:
         """The wheel's ground velocity vector (vx, vy) [m/s] in the base frame."""
@@ -133,48 +125,9 @@ class ModulePosition:
     angle_rad: float
 
     def __post_init__(self) -> None:
-        _finite("ModulePosition.distance_m", self.distance_m)
-        _finite("ModulePosition.angle_rad", self.angle_rad)
+        finite("ModulePosition.distance_m", self.distance_m)
+        finite("ModulePosition.angle_rad", self.angle_rad)
 
-
-@dataclass(frozen=True, slots=True)
-class Twist2d:
-    """A body-frame displacement on SE(2): dx [m] forward, dy [m] left, dtheta [rad] CCW.
-
-    The pose reached by holding the body velocity (dx, dy, dtheta) per unit time for one unit time
-    (the SE(2) exponential; `yor_host.nav.odometry.SE2.exp`).
-    """
-
-    dx_m: float = 0.0
-    dy_m: float = 0.0
-    dtheta_rad: float = 0.0
-
-    def __post_init__(self) -> None:
-        _finite("Twist2d.dx_m", self.dx_m)
-        _finite("Twist2d.dy_m", self.dy_m)
-        _finite("Twist2d.dtheta_rad", self.dtheta_rad)
-
-
-# -- SE(2) coefficients shared with odometry -------------------------------------------------------
-
-
-def _exp_coefficients(w: float) -> tuple[float, float]:
-    """(s, c) = (sin w / w, (1 - cos w) / w): a twist of angle w translates by [[s, -c], [c, s]] @
-    (dx, dy)."""
-    if abs(w) < _SERIES_BELOW_RAD:
-        w2 = w * w
-        return (1.0 - w2 / 6.0, w * (0.5 - w2 / 24.0))
-    half_sin = math.sin(0.5 * w)
-    # 1 - cos w = 2 sin^2(w/2): no cancellation at small w.
-    return (math.sin(w) / w, 2.0 * half_sin * half_sin / w)
-
-
-def _log_coefficient(w: float) -> float:
-    """a = (w/2) cot(w/2): (dx, dy) = [[a, w/2], [-w/2, a]] @ translation inverts the exp."""
-    if abs(w) < _SERIES_BELOW_RAD:
-        return 1.0 - w * w / 12.0
-    half = 0.5 * w
-    return half * math.cos(half) / math.sin(half)
 
 
 # -- the kinematics --------------------------------------------------------------------------------
@@ -196,8 +149,8 @@ class SwerveKinematics:
         xs: list[float] = []
         ys: list[float] = []
         for i, (x, y) in enumerate(module_positions_xy):
-            xs.append(float(_finite(f"module_positions_xy[{i}].x", x)))
-            ys.append(float(_finite(f"module_positions_xy[{i}].y", y)))
+            xs.append(float(finite(f"module_positions_xy[{i}].x", x)))
+            ys.append(float(finite(f"module_positions_xy[{i}].y", y)))
         # Normal equations A^T A of the stacked IK matrix A (rows (1, 0, -y_i), then (0, 1, x_i)).
         sx, sy = sum(xs), sum(ys)
         sr2 = sum(x * x + y * y for x, y in zip(xs, ys, strict=True))
@@ -249,6 +202,7 @@ class SwerveKinematics:
         gets speed 0 and keeps `prev_angles[i]` (wrapped), so stopping never snaps the wheels to 0;
         without `prev_angles` it gets 0. Angles are in (-pi, pi]; speeds are >= 0.
         """
+        speeds.require_finite()
         n = self._n
         if prev_angles is not None:
             if len(prev_angles) != n:
@@ -256,7 +210,7 @@ class SwerveKinematics:
                     f"prev_angles has {len(prev_angles)} entries, expected {n}", field="prev_angles"
                 )
             for i, a in enumerate(prev_angles):
-                _finite(f"prev_angles[{i}]", a)
+                finite(f"prev_angles[{i}]", a)
         vx, vy, w = speeds.vx_mps, speeds.vy_mps, speeds.omega_radps
         xs, ys = self._xs, self._ys
         out: list[ModuleState] = []
@@ -327,7 +281,7 @@ def optimize(desired: ModuleState, current_angle: float) -> ModuleState:
     """Shortest turn: if reaching `desired.angle_rad` from `current_angle` [rad] takes more than
     90 deg, reverse the drive and aim at the opposite angle (paper: v <- -v, theta <- theta + pi).
     The ground velocity vector is unchanged; the result's angle is wrapped to (-pi, pi]."""
-    _finite("current_angle", current_angle)
+    finite("current_angle", current_angle)
     if abs(wrap_angle(desired.angle_rad - current_angle)) > _HALF_PI:
         return ModuleState(-desired.speed_mps, wrap_angle(desired.angle_rad + math.pi))
     return ModuleState(desired.speed_mps, wrap_angle(desired.angle_rad))
@@ -339,7 +293,7 @@ def cosine_scale(state: ModuleState, current_angle: float) -> ModuleState:
     Apply after `optimize`: the error is then at most 90 deg and the factor in [0, 1] (never a
     reversal). The angle setpoint is unchanged.
     """
-    _finite("current_angle", current_angle)
+    finite("current_angle", current_angle)
     return ModuleState(state.speed_mps * math.cos(state.angle_rad - current_angle), state.angle_rad)
 
 
@@ -351,7 +305,7 @@ def desaturate(
     Ratios between modules (hence the twist's direction and centre of rotation) are preserved;
     angles are unchanged; states already within the limit are returned as they are.
     """
-    _finite("max_module_speed_mps", max_module_speed_mps)
+    finite("max_module_speed_mps", max_module_speed_mps)
     if not max_module_speed_mps > 0.0:
         raise KinematicsError(
             f"max_module_speed_mps = {max_module_speed_mps!r} must be > 0",
@@ -374,7 +328,8 @@ def discretize(speeds: ChassisSpeeds, dt_s: float) -> ChassisSpeeds:
 
     Valid for |omega * dt_s| < 2 pi (the exponential is not invertible at a full turn).
     """
-    _finite("dt_s", dt_s)
+    speeds.require_finite()
+    finite("dt_s", dt_s)
     if not dt_s > 0.0:
         raise KinematicsError(f"dt_s = {dt_s!r} must be > 0", field="dt_s")
     w = speeds.omega_radps * dt_s
@@ -384,7 +339,7 @@ def discretize(speeds: ChassisSpeeds, dt_s: float) -> ChassisSpeeds:
         raise KinematicsError(
             f"omega_radps * dt_s = {w!r} rad: a full turn or more in one step", field="dt_s"
         )
-    a = _log_coefficient(w)
+    a = log_coefficient(w)
     half = 0.5 * w
     vx, vy = speeds.vx_mps, speeds.vy_mps
     return ChassisSpeeds(a * vx + half * vy, -half * vx + a * vy, speeds.omega_radps)
@@ -401,8 +356,8 @@ def paper_eq1_matrix(
     Rows: v_x of FL, FR, RR, RL, then v_y of FL, FR, RR, RL; columns: v_x, v_y, omega. See the
     module docstring for the axes: y right, omega clockwise seen from above.
     """
-    w = _finite("half_width_m", half_width_m)
-    length = _finite("half_length_m", half_length_m)
+    w = finite("half_width_m", half_width_m)
+    length = finite("half_length_m", half_length_m)
     return (
         (1.0, 0.0, w),
         (1.0, 0.0, -w),
@@ -424,7 +379,7 @@ def rep103_to_paper(vector: Sequence[float]) -> tuple[float, ...]:
     """
     n = len(vector)
     for i, v in enumerate(vector):
-        _finite(f"vector[{i}]", v)
+        finite(f"vector[{i}]", v)
     if n == 3:
         return (vector[0], -vector[1], -vector[2])
     if n >= 4 and n % 2 == 0:

@@ -1,20 +1,9 @@
-"""Emulated AgileX PiPER arms on python-can buses, moving YOR's two arms in one MuJoCo world.
+"""One emulated AgileX PiPER's controller: the CAN frames it accepts, its control law, its feedback.
 
 Every frame is decoded and encoded with :mod:`yor_host.hal.piper_frames`, the codec the host
-driver uses (ARCHITECTURE principle 4); no byte is packed by hand here.
-
-* :class:`ArmWorld` — one ``MjModel``/``MjData`` of YOR (``hil_sim/models/yor.xml``) shared by
-  both arms, stepped at 1 kHz (the model file's 2 ms step is overridden). Arm joints are driven
-  through the model's ``motor`` actuators (joint torque, N*m; their ``ctrlrange`` is the motor
-  torque limit [estimate, from the model]); the lift and the planar base are the model's stiff
-  position servos (``set_lift_travel``); external pushes go into ``qfrc_applied`` via
-  ``mj_applyFT`` (:meth:`ArmWorld.push`).
-* :class:`EmulatedPiper` — one arm's controller on one bus: it accepts the frames a real PiPER
-  accepts and publishes the feedback a real one sends.
-* :class:`EmulatedArms` — both arms and the world with explicit time: ``step(now_s)`` reads every
-  pending frame of both buses (non-blocking), runs 1 ms ticks (both arms' torques, one physics
-  step, feedback that fell due) up to ``now_s``.
-* :class:`EmulatedArmsThread` — a real-time wrapper (``start()`` / ``stop()``).
+driver uses (one definition per wire format, docs/protocols.md); no byte is packed by hand here.
+:class:`EmulatedPiper` moves one arm of a :class:`hil_sim.piper.world.ArmWorld`;
+:class:`hil_sim.piper.bus.EmulatedArms` drives both arms' controllers and the world tick by tick.
 
 Behaviour, and where it is an assumption ([unconfirmed]: no primary source found):
 
@@ -24,8 +13,8 @@ Behaviour, and where it is an assumption ([unconfirmed]: no primary source found
   enabled holds the angle it has at that moment (its hold reference; clears its MIT command).
   A disabled motor applies zero torque and its joint gets ``disabled_damping`` (viscous, applied
   through the model's implicit damping): the arm sags under gravity, damped, as the real one
-  falls (PROTOCOLS.md) [damping values: estimate]. The enabled state is reported in bit 6 of the
-  motor's ``0x261..0x266`` status byte, the bit the SDK's ``EnablePiper`` checks.
+  falls [damping values: estimate]. The enabled state is reported in bit 6 of the motor's
+  ``0x261..0x266`` status byte, the bit the SDK's ``EnablePiper`` checks.
 * **Mode** ``0x151``: control mode CAN (1) is the only one in which motion commands act; in any
   other control mode enabled motors hold their reference and motion frames are ignored
   (counted) [unconfirmed]. MIT is selected by byte 3 = ``0xAD`` with move mode M (4) — or J (1):
@@ -52,8 +41,8 @@ Behaviour, and where it is an assumption ([unconfirmed]: no primary source found
   status becomes TARGET_EXCEEDS_LIMIT until an in-range target arrives. Motion status REACHED
   when every joint is within ``reached_tolerance_rad`` of its target. The hold of an enabled
   joint (power-up, mode changes, enabling) is this controller with the reference fixed.
-* **E-stop** ``0x150`` byte 0 = 1: every motor stops applying torque and is damped (a damped fall,
-  PROTOCOLS.md); arm status EMERGENCY_STOP; motion commands ignored; the enabled bits stay as
+* **E-stop** ``0x150`` byte 0 = 1: every motor stops applying torque and is damped (a damped
+  fall); arm status EMERGENCY_STOP; motion commands ignored; the enabled bits stay as
   they were [unconfirmed]. Byte 0 = 2 (resume, also the SDK's ``ResetPiper``, which the SDK
   documents as "loses power immediately and falls, clears all errors and internal flags"):
   clears the e-stop and injected errors, disables every motor, control mode back to STANDBY.
@@ -82,33 +71,25 @@ Behaviour, and where it is an assumption ([unconfirmed]: no primary source found
 from __future__ import annotations
 
 import math
-import threading
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from os import PathLike
-from pathlib import Path
 from typing import Final
 
 import can
-import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from hil_sim.realtime import RealTimeStepper
-from yor_host.arm.model import ARMS, Arm, default_model_path
+from hil_sim.piper.world import ArmWorld, FloatArray, PiperEmulatorError, check_arm, check_vector
+from yor_host.arm.model import Arm
 from yor_host.hal import piper_frames as pf
 
-FloatArray = npt.NDArray[np.float64]
 N: Final[int] = pf.N_JOINTS
 
-DEFAULT_TIMESTEP_S: Final[float] = 0.001  # the world and the arm's control tick: 1 kHz
 DEFAULT_STATUS_PERIOD_S: Final[float] = 0.005  # 0x2A1 + 0x2A5..0x2A7, ~200 Hz
 DEFAULT_HIGH_SPEED_PERIOD_S: Final[float] = 0.005  # 0x251..0x256, ~200 Hz
 DEFAULT_LOW_SPEED_PERIOD_S: Final[float] = 0.1  # 0x261..0x266, ~10 Hz
-DEFAULT_LIFT_TRAVEL_M: Final[float] = 0.30
 
-# The arm's own joint range: the SDK's limits (PROTOCOLS.md), in rad.
+# The arm's own joint range: piper-sdk's limits, in rad.
 ARM_JOINT_LIMITS_DEG: Final[tuple[tuple[float, float], ...]] = (
     (-150.0, 150.0), (0.0, 180.0), (-170.0, 0.0), (-100.0, 100.0), (-70.0, 70.0), (-120.0, 120.0))
 ARM_JOINT_LIMITS_RAD: Final[tuple[tuple[float, float], ...]] = tuple(
@@ -123,236 +104,6 @@ J_MODE_KD: Final[tuple[float, ...]] = (10.0, 10.0, 10.0, 1.0, 1.0, 1.0)
 J_MODE_MAX_SPEED_RADPS: Final[float] = 3.0  # joint speed at 100 % [estimate]
 REACHED_TOLERANCE_RAD: Final[float] = math.radians(1.0)
 TORQUE_CONSTANT_NM_PER_A: Final[float] = 1.0  # current feedback = torque / this [estimate]
-
-
-class PiperEmulatorError(ValueError):
-    """A bad argument for the emulator (arm name, body/site name, shape, time)."""
-
-
-def _arm(arm: str) -> Arm:
-    if arm == "left":
-        return "left"
-    if arm == "right":
-        return "right"
-    raise PiperEmulatorError(f"arm must be 'left' or 'right', got {arm!r}")
-
-
-def _vec(name: str, v: Sequence[float] | FloatArray, n: int = N) -> FloatArray:
-    a = np.asarray(v, dtype=np.float64)
-    if a.shape != (n,) or not np.isfinite(a).all():
-        raise PiperEmulatorError(f"{name} must be {n} finite numbers, got {v!r}")
-    return a
-
-
-# -- the world --------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ArmJoints:
-    """Where one arm lives in the world's vectors, and its motors' torque limits."""
-
-    qpos: npt.NDArray[np.intp]
-    dof: npt.NDArray[np.intp]
-    actuator: npt.NDArray[np.intp]
-    torque_limit: FloatArray  # N*m per joint (the motor actuators' ctrlrange)
-    base_damping: FloatArray  # the model's own joint damping
-
-
-@dataclass
-class Push:
-    """An external force [N, world frame] on a body at a point, for ``[start_s, end_s)``."""
-
-    arm: Arm
-    target: str  # the body or site name it resolved to
-    body: int
-    site: int | None  # the force acts at this site; at the body's centre of mass if None
-    force: FloatArray
-    start_s: float
-    end_s: float
-
-    def active(self, t: float) -> bool:
-        return self.start_s <= t < self.end_s
-
-
-class ArmWorld:
-    """YOR's MuJoCo world shared by both emulated arms; see the module docstring.
-
-    Not thread-safe by itself: :class:`EmulatedArms` serialises access with its lock.
-    """
-
-    def __init__(self, model_path: str | PathLike[str] | None = None, *,
-                 timestep_s: float = DEFAULT_TIMESTEP_S,
-                 lift_travel_m: float = DEFAULT_LIFT_TRAVEL_M,
-                 keyframe: str | None = "home") -> None:
-        if not (math.isfinite(timestep_s) and timestep_s > 0.0):
-            raise PiperEmulatorError(f"timestep_s must be > 0, got {timestep_s!r}")
-        path = Path(model_path) if model_path is not None else default_model_path()
-        m = mujoco.MjModel.from_xml_path(str(path))
-        m.opt.timestep = timestep_s
-        self.model = m
-        self.data = mujoco.MjData(m)
-        d = self.data
-        if keyframe is not None:
-            k = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, keyframe))
-            if k < 0:
-                raise PiperEmulatorError(f"model has no keyframe {keyframe!r}")
-            mujoco.mj_resetDataKeyframe(m, d, k)
-
-        def named(kind: mujoco.mjtObj, name: str) -> int:
-            i = int(mujoco.mj_name2id(m, kind, name))
-            if i < 0:
-                raise PiperEmulatorError(f"model has no {kind.name} {name!r}")
-            return i
-
-        self.joints: dict[Arm, ArmJoints] = {}
-        for arm in ARMS:
-            jids = [named(mujoco.mjtObj.mjOBJ_JOINT, f"{arm}_joint{k}") for k in range(1, N + 1)]
-            aids = [named(mujoco.mjtObj.mjOBJ_ACTUATOR, f"{arm}_joint{k}")
-                    for k in range(1, N + 1)]
-            dof = np.array([m.jnt_dofadr[j] for j in jids], dtype=np.intp)
-            self.joints[arm] = ArmJoints(
-                qpos=np.array([m.jnt_qposadr[j] for j in jids], dtype=np.intp),
-                dof=dof,
-                actuator=np.array(aids, dtype=np.intp),
-                torque_limit=np.array([min(abs(m.actuator_ctrlrange[a][0]),
-                                           abs(m.actuator_ctrlrange[a][1])) for a in aids]),
-                base_damping=m.dof_damping[dof].copy(),
-            )
-        self._gripper_act = {a: named(mujoco.mjtObj.mjOBJ_ACTUATOR, f"{a}_gripper") for a in ARMS}
-        lift_j = named(mujoco.mjtObj.mjOBJ_JOINT, "lift")
-        self._lift_qpos = int(m.jnt_qposadr[lift_j])
-        self._lift_dof = int(m.jnt_dofadr[lift_j])
-        self._lift_act = named(mujoco.mjtObj.mjOBJ_ACTUATOR, "lift")
-        r = m.jnt_range[lift_j]
-        self.lift_range_m = (float(r[0]), float(r[1]))
-        self.pushes: list[Push] = []
-        self._zero3 = np.zeros(3)
-        self._point = np.zeros(3)
-        self._steps = 0
-        self._dt = timestep_s
-        self._t0 = float(d.time)
-        self.set_lift_travel(lift_travel_m, teleport=True)
-        for arm in ARMS:
-            d.ctrl[self.joints[arm].actuator] = 0.0
-        mujoco.mj_forward(m, d)
-
-    # -- time ------------------------------------------------------------------------------
-
-    @property
-    def timestep_s(self) -> float:
-        return self._dt
-
-    @property
-    def time_s(self) -> float:
-        """Simulated time [s] (whole steps since construction)."""
-        return self._t0 + self._steps * self._dt
-
-    def step(self) -> None:
-        """One physics step: pushes active now go into ``qfrc_applied``, then ``mj_step``."""
-        m, d = self.model, self.data
-        t = self.time_s
-        d.qfrc_applied[:] = 0.0
-        if self.pushes:
-            self.pushes = [p for p in self.pushes if p.end_s > t]
-            for p in self.pushes:
-                if p.active(t):
-                    self._point[:] = (d.site_xpos[p.site] if p.site is not None
-                                      else d.xipos[p.body])
-                    mujoco.mj_applyFT(m, d, p.force, self._zero3, self._point, p.body,
-                                      d.qfrc_applied)
-        mujoco.mj_step(m, d)
-        self._steps += 1
-
-    # -- state -----------------------------------------------------------------------------
-
-    def q(self, arm: Arm) -> FloatArray:
-        """Joint angles J1..J6 [rad] (a copy)."""
-        return np.array(self.data.qpos[self.joints[_arm(arm)].qpos], dtype=np.float64)
-
-    def qd(self, arm: Arm) -> FloatArray:
-        """Joint speeds J1..J6 [rad/s] (a copy)."""
-        return np.array(self.data.qvel[self.joints[_arm(arm)].dof], dtype=np.float64)
-
-    def bias(self, arm: Arm) -> FloatArray:
-        """Gravity + Coriolis joint torques [N*m] at the current state (``qfrc_bias``)."""
-        return np.array(self.data.qfrc_bias[self.joints[_arm(arm)].dof], dtype=np.float64)
-
-    def set_joint_torque(self, arm: Arm, tau: FloatArray) -> None:
-        """Motor torques J1..J6 [N*m] for the next steps (the actuators clamp to their range)."""
-        self.data.ctrl[self.joints[_arm(arm)].actuator] = tau
-
-    def set_joint_damping(self, arm: Arm, extra: FloatArray) -> None:
-        """Extra viscous damping per joint [N*m*s/rad] on top of the model's (implicit)."""
-        j = self.joints[_arm(arm)]
-        self.model.dof_damping[j.dof] = j.base_damping + extra
-
-    def set_arm_pose(self, arm: Arm, q: Sequence[float] | FloatArray) -> None:
-        """Teleport one arm to ``q`` [rad] at rest (set-up only, not physics)."""
-        j = self.joints[_arm(arm)]
-        self.data.qpos[j.qpos] = _vec("q", q)
-        self.data.qvel[j.dof] = 0.0
-        mujoco.mj_forward(self.model, self.data)
-
-    def set_gripper_torque(self, arm: Arm, tau_nm: float) -> None:
-        """Torque on the custom gripper's jaw (the Dynamixel's job; 0 = jaw free)."""
-        self.data.ctrl[self._gripper_act[_arm(arm)]] = float(tau_nm)
-
-    @property
-    def lift_travel_m(self) -> float:
-        return float(self.data.qpos[self._lift_qpos])
-
-    def set_lift_travel(self, travel_m: float, *, teleport: bool = False) -> None:
-        """Lift travel [m] over its range: the lift servo's setpoint; ``teleport`` also puts the
-        lift there at rest at once (set-up)."""
-        t = float(travel_m)
-        lo, hi = self.lift_range_m
-        if not (math.isfinite(t) and lo <= t <= hi):
-            raise PiperEmulatorError(f"lift travel must be in [{lo}, {hi}] m, got {travel_m!r}")
-        self.data.ctrl[self._lift_act] = t
-        if teleport:
-            self.data.qpos[self._lift_qpos] = t
-            self.data.qvel[self._lift_dof] = 0.0
-            mujoco.mj_forward(self.model, self.data)
-
-    def site_pos(self, name: str) -> FloatArray:
-        """World position of a site [m] (as of the last step)."""
-        i = int(mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, name))
-        if i < 0:
-            raise PiperEmulatorError(f"model has no site {name!r}")
-        return np.array(self.data.site_xpos[i], dtype=np.float64)
-
-    # -- external forces -------------------------------------------------------------------
-
-    def _resolve(self, arm: Arm, name: str) -> tuple[str, int, int | None]:
-        m = self.model
-        for cand in (f"{arm}_{name}", name):
-            s = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, cand))
-            if s >= 0:
-                return cand, int(m.site_bodyid[s]), s
-            b = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, cand))
-            if b >= 0:
-                return cand, b, None
-        raise PiperEmulatorError(f"no site or body {name!r} (nor {arm}_{name!r}) in the model")
-
-    def push(self, arm: Arm, body_or_site: str, force_xyz: Sequence[float],
-             duration_s: float, *, start_s: float | None = None) -> Push:
-        """Apply ``force_xyz`` [N, world frame] for ``duration_s`` from ``start_s`` (default:
-        now). ``body_or_site`` is a site or body name, tried as ``"{arm}_{name}"`` first (so
-        ``"ee"``, ``"flange"``, ``"link6"`` work); a site's force acts at the site, a body's at
-        its centre of mass (``mj_applyFT`` into ``qfrc_applied``)."""
-        a = _arm(arm)
-        f = _vec("force_xyz", force_xyz, 3)
-        dur = float(duration_s)
-        if not (math.isfinite(dur) and dur > 0.0):
-            raise PiperEmulatorError(f"duration_s must be > 0, got {duration_s!r}")
-        t0 = self.time_s if start_s is None else float(start_s)
-        target, body, site = self._resolve(a, body_or_site)
-        p = Push(a, target, body, site, f, t0, t0 + dur)
-        self.pushes.append(p)
-        return p
-
-
-# -- one arm ----------------------------------------------------------------------------------
 
 
 @dataclass
@@ -376,7 +127,7 @@ class EmulatedPiperStats:
 class EmulatedPiper:
     """One PiPER on ``bus`` moving arm ``arm`` of ``world``; see the module docstring.
 
-    Driven by :class:`EmulatedArms` (``receive_all`` -> per tick ``control`` -> world step ->
+    Driven by :class:`hil_sim.piper.bus.EmulatedArms` (``receive_all`` -> per tick ``control`` -> world step ->
     ``publish``). ``bus`` may be None: the arm then receives and sends nothing (unpowered
     controller; its motors stay disabled and damped).
     """
@@ -401,14 +152,14 @@ class EmulatedPiper:
                 raise PiperEmulatorError(f"{name} must be > 0, got {v!r}")
         self.bus = bus
         self.world = world
-        self.arm: Arm = _arm(arm)
+        self.arm: Arm = check_arm(arm)
         self._j = world.joints[self.arm]
         self.periods = {"status": status_period_s, "high_speed": high_speed_period_s,
                         "low_speed": low_speed_period_s}
         self._due = dict.fromkeys(self.periods, world.time_s)
-        self.disabled_damping = _vec("disabled_damping", disabled_damping)
-        self.j_kp = _vec("j_mode_kp", j_mode_kp)
-        self.j_kd = _vec("j_mode_kd", j_mode_kd)
+        self.disabled_damping = check_vector("disabled_damping", disabled_damping)
+        self.j_kp = check_vector("j_mode_kp", j_mode_kp)
+        self.j_kd = check_vector("j_mode_kd", j_mode_kd)
         self.j_max_speed = float(j_mode_max_speed_radps)
         self.reached_tol = float(reached_tolerance_rad)
         self.torque_constant = float(torque_constant_nm_per_a)
@@ -727,88 +478,9 @@ class EmulatedPiper:
                 self.stats.last_error = f"{self.arm}: send {msg.arbitration_id:#05x}: {exc}"
 
 
-# -- both arms --------------------------------------------------------------------------------
-
-
-class EmulatedArms:
-    """Both emulated PiPERs and their world, with explicit time (see the module docstring).
-
-    ``bus_left`` / ``bus_right`` may be None (that arm's controller is unpowered). Extra keyword
-    arguments go to both :class:`EmulatedPiper` s.
-    """
-
-    def __init__(self, bus_left: can.BusABC | None, bus_right: can.BusABC | None,
-                 world: ArmWorld | None = None, **piper_kwargs: object) -> None:
-        self.world = world if world is not None else ArmWorld()
-        self.lock = threading.RLock()
-        self.arms: dict[Arm, EmulatedPiper] = {
-            "left": EmulatedPiper(bus_left, self.world, "left", **piper_kwargs),  # type: ignore[arg-type]
-            "right": EmulatedPiper(bus_right, self.world, "right", **piper_kwargs),  # type: ignore[arg-type]
-        }
-        self._requested_s = self.world.time_s
-        self._t0 = self.world.time_s
-        self.ticks = 0
-
-    def __getitem__(self, arm: str) -> EmulatedPiper:
-        return self.arms[_arm(arm)]
-
-    @property
-    def time_s(self) -> float:
-        return self.world.time_s
-
-    def advance(self, dt: float) -> None:
-        """Run ``dt`` seconds of simulated time (see :meth:`step`)."""
-        self.step(self._requested_s + dt)
-
-    def step(self, now_s: float) -> None:
-        """Read pending frames of both buses, then run whole 1 ms ticks up to ``now_s``: both
-        arms' torques, one physics step, each arm's feedback that fell due. Frames read are
-        applied at the current emulator time (the start of the interval); a remainder shorter
-        than a tick runs at the next call."""
-        if not math.isfinite(now_s):
-            raise PiperEmulatorError(f"now_s must be finite, got {now_s!r}")
-        with self.lock:
-            if now_s < self._requested_s - 1e-12:
-                raise PiperEmulatorError(f"time went backwards: {now_s} < {self._requested_s}")
-            self._requested_s = now_s
-            for a in self.arms.values():
-                a.receive_all()
-            dt = self.world.timestep_s
-            target = math.floor((now_s - self._t0) / dt + 1e-6)
-            arms = tuple(self.arms.values())
-            while self.ticks < target:
-                for a in arms:
-                    a.control(dt)
-                self.world.step()
-                self.ticks += 1
-                t = self.world.time_s
-                for a in arms:
-                    a.publish(t)
-
-    def push(self, arm: Arm, body_or_site: str, force_xyz: Sequence[float],
-             duration_s: float) -> Push:
-        """An external force from now on (see :meth:`ArmWorld.push`)."""
-        with self.lock:
-            return self.world.push(arm, body_or_site, force_xyz, duration_s)
-
-
-class EmulatedArmsThread(RealTimeStepper):
-    """Runs :class:`EmulatedArms` in real time on a daemon thread.
-
-    Every ``period_s`` of ``clock`` it calls ``arms.step`` with the elapsed time. When a step
-    falls behind by more than ``max_lag_s`` the simulated clock slips (counted in ``overruns``)
-    instead of running an ever longer catch-up.
-    """
-
-    def __init__(self, arms: EmulatedArms, period_s: float = 0.001,
-                 clock: Callable[[], float] = time.monotonic, max_lag_s: float = 0.05) -> None:
-        super().__init__(arms, period_s, name="emulated-arms", clock=clock, max_lag_s=max_lag_s)
-        self.arms = arms
-
-
 __all__ = [
     "ARM_JOINT_LIMITS_DEG", "ARM_JOINT_LIMITS_RAD", "DEFAULT_HIGH_SPEED_PERIOD_S",
-    "DEFAULT_LIFT_TRAVEL_M", "DEFAULT_LOW_SPEED_PERIOD_S", "DEFAULT_STATUS_PERIOD_S",
-    "DEFAULT_TIMESTEP_S", "DISABLED_DAMPING", "ArmJoints", "ArmWorld", "EmulatedArms",
-    "EmulatedArmsThread", "EmulatedPiper", "EmulatedPiperStats", "PiperEmulatorError", "Push",
+    "DEFAULT_LOW_SPEED_PERIOD_S", "DEFAULT_STATUS_PERIOD_S", "DISABLED_DAMPING",
+    "J_MODE_KD", "J_MODE_KP", "J_MODE_MAX_SPEED_RADPS", "REACHED_TOLERANCE_RAD",
+    "TORQUE_CONSTANT_NM_PER_A", "EmulatedPiper", "EmulatedPiperStats",
 ]

@@ -19,22 +19,28 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from yor_host.core.errors import RefusedError
+
 LETHAL_COST: float = 1.0  # cost-map value within the robot inflation radius of an obstacle
 
 
-class MappingError(ValueError):
+class MappingError(RefusedError):
     """Malformed mapping input (wrong shape, non-finite value or parameter)."""
 
 
-class TrackerError(ValueError):
+class TrackerError(RefusedError):
     """Bad tracker input or parameters."""
 
 
-class NavigatorError(ValueError):
+class NavigatorError(RefusedError):
     """Bad navigator input (non-finite goal or time, bad parameters)."""
 
 
-class FusionError(ValueError):
+class PlannerError(RefusedError):
+    """Bad planner parameters."""
+
+
+class FusionError(RefusedError):
     """Bad pose-fusion input or parameters; `field` names the offending one."""
 
     def __init__(self, message: str, field: str | None = None) -> None:
@@ -187,15 +193,15 @@ class PlannerParams:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.resolution_m) and self.resolution_m > 0.0):
-            raise ValueError(f"resolution_m must be > 0, got {self.resolution_m}")
+            raise PlannerError(f"resolution_m must be > 0, got {self.resolution_m}")
         if not (math.isfinite(self.heuristic_weight) and self.heuristic_weight >= 1.0):
-            raise ValueError(f"heuristic_weight must be >= 1, got {self.heuristic_weight}")
+            raise PlannerError(f"heuristic_weight must be >= 1, got {self.heuristic_weight}")
         if not (math.isfinite(self.lethal_cost) and self.lethal_cost > 0.0):
-            raise ValueError(f"lethal_cost must be > 0, got {self.lethal_cost}")
+            raise PlannerError(f"lethal_cost must be > 0, got {self.lethal_cost}")
         if not (math.isfinite(self.cost_scale) and self.cost_scale >= 0.0):
-            raise ValueError(f"cost_scale must be >= 0, got {self.cost_scale}")
+            raise PlannerError(f"cost_scale must be >= 0, got {self.cost_scale}")
         if not (math.isfinite(self.waypoint_spacing_m) and self.waypoint_spacing_m > 0.0):
-            raise ValueError(f"waypoint_spacing_m must be > 0, got {self.waypoint_spacing_m}")
+            raise PlannerError(f"waypoint_spacing_m must be > 0, got {self.waypoint_spacing_m}")
 
 
 # -- tracker -----------------------------------------------------------------------------------

@@ -2,77 +2,10 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
-# The SE(2) coefficients are defined once, in kinematics (discretize needs them too).
-from yor_host.nav.kinematics import (
-    KinematicsError,
-    ModulePosition,
-    SwerveKinematics,
-    Twist2d,
-    _exp_coefficients,
-    _finite,
-    _log_coefficient,
-    wrap_angle,
-)
-
-
-@dataclass(frozen=True, slots=True)
-class SE2:
-    """A planar pose: position (x, y) [m] and heading theta [rad], stored wrapped to (-pi, pi].
-
-    As a transform it maps points of its own frame into the parent frame: p_parent = R(theta) p + t.
-    """
-
-    x: float = 0.0
-    y: float = 0.0
-    theta: float = 0.0
-
-    def __post_init__(self) -> None:
-        _finite("SE2.x", self.x)
-        _finite("SE2.y", self.y)
-        _finite("SE2.theta", self.theta)
-        object.__setattr__(self, "theta", wrap_angle(self.theta))
-
-    def compose(self, other: SE2) -> SE2:
-        """self * other: `other` (expressed in this pose's frame) seen from this pose's parent."""
-        c, s = math.cos(self.theta), math.sin(self.theta)
-        return SE2(
-            self.x + c * other.x - s * other.y,
-            self.y + s * other.x + c * other.y,
-            self.theta + other.theta,
-        )
-
-    def __matmul__(self, other: SE2) -> SE2:
-        return self.compose(other)
-
-    def inverse(self) -> SE2:
-        """The transform back: self.compose(self.inverse()) is the identity."""
-        c, s = math.cos(self.theta), math.sin(self.theta)
-        return SE2(-c * self.x - s * self.y, s * self.x - c * self.y, -self.theta)
-
-    def relative_to(self, origin: SE2) -> SE2:
-        """This pose expressed in `origin`'s frame: origin.inverse() * self."""
-        return origin.inverse().compose(self)
-
-    @staticmethod
-    def exp(twist: Twist2d) -> SE2:
-        """The pose reached by holding the body velocity `twist` (per unit time) for unit time."""
-        s, c = _exp_coefficients(twist.dtheta_rad)
-        return SE2(
-            s * twist.dx_m - c * twist.dy_m,
-            c * twist.dx_m + s * twist.dy_m,
-            twist.dtheta_rad,
-        )
-
-    def log(self) -> Twist2d:
-        """The twist whose exponential is this pose (dtheta in (-pi, pi])."""
-        w = self.theta
-        a = _log_coefficient(w)
-        half = 0.5 * w
-        return Twist2d(a * self.x + half * self.y, -half * self.x + a * self.y, w)
+from yor_host.kinematics.se2 import SE2, KinematicsError, Twist2d, finite, wrap_angle
+from yor_host.kinematics.swerve import ModulePosition, SwerveKinematics
 
 
 def module_deltas(
@@ -144,7 +77,7 @@ class SwerveOdometry:
             self._last = tuple(module_positions)
         self._pose = pose
         self._yaw_offset = (
-            None if gyro_yaw is None else wrap_angle(pose.theta - _finite("gyro_yaw", gyro_yaw))
+            None if gyro_yaw is None else wrap_angle(pose.theta - finite("gyro_yaw", gyro_yaw))
         )
 
     def update(
@@ -154,7 +87,7 @@ class SwerveOdometry:
         deltas = module_deltas(self._last, module_positions)
         twist = self._kinematics.to_twist(deltas)
         if gyro_yaw is not None:
-            yaw = _finite("gyro_yaw", gyro_yaw)
+            yaw = finite("gyro_yaw", gyro_yaw)
             if self._yaw_offset is None:
                 self._yaw_offset = wrap_angle(self._pose.theta + twist.dtheta_rad - yaw)
             heading = wrap_angle(yaw + self._yaw_offset)

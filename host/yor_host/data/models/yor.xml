@@ -1,18 +1,17 @@
 <!--
-  YOR (bimanual mobile manipulator) for MuJoCo: primitive geometry only, loads offline.
+  YOR (bimanual mobile manipulator) for MuJoCo: the robot alone (base, lift, shoulder plate, both
+  PiPERs, grippers, park rests, head-camera site), primitive geometry only, loads offline.
+  No scene: the simulator's scenes (hil_sim.scene) attach this file to a room.
   Provenance and every modelling choice: README.md beside this file.
   PiPER frames, joint axes and inertials (bodies *_base_link .. *_link6): MuJoCo Menagerie
   agilex_piper/piper.xml (MIT License, Google DeepMind; derived from AgileX's piper_description
   URDF), via shared/models/agilex_piper/piper_inertial.xml. Joint ranges: the tighter of piper-sdk's
-  and that model's (host/yor_host/safety/ceilings.py). Everything else is the project's own.
+  and that model's (yor_host.config.ceilings). Everything else is the project's own.
   Frames: world and base z up, x forward, y left (REP-103). Units: m, kg, rad, N, N*m.
 -->
 <mujoco model="yor">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast"/>
-  <visual>
-    <global offwidth="1280" offheight="960"/>
-  </visual>
 
   <default>
     <geom contype="1" conaffinity="1" condim="3" friction="0.8 0.005 0.0001"/>
@@ -34,34 +33,9 @@
     <default class="visual">
       <geom contype="0" conaffinity="0" group="1"/>
     </default>
-    <default class="scene">
-      <geom type="box" rgba="0.8 0.8 0.75 1"/>
-    </default>
   </default>
 
-  <asset>
-    <texture name="grid" type="2d" builtin="checker" width="512" height="512" rgb1="0.32 0.34 0.36" rgb2="0.42 0.44 0.46"/>
-    <material name="grid" texture="grid" texrepeat="6 6" reflectance="0.1"/>
-    <material name="wood" rgba="0.62 0.48 0.33 1"/>
-    <material name="cardboard" rgba="0.72 0.56 0.36 1"/>
-  </asset>
-
   <worldbody>
-    <light name="top" pos="0 0 3.0" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="3 3 0.05" material="grid"/>
-    <!-- room: 6 m x 6 m, walls 1.5 m high -->
-    <geom name="wall_front" class="scene" pos="3.05 0 0.75" size="0.05 3.1 0.75"/>
-    <geom name="wall_back" class="scene" pos="-3.05 0 0.75" size="0.05 3.1 0.75"/>
-    <geom name="wall_left" class="scene" pos="0 3.05 0.75" size="3.0 0.05 0.75"/>
-    <geom name="wall_right" class="scene" pos="0 -3.05 0.75" size="3.0 0.05 0.75"/>
-    <!-- table: top 0.6 x 1.2 m at 0.72 m, its near edge 0.30 m ahead of the base centre -->
-    <body name="table" pos="0.60 0 0">
-      <geom name="table_top" class="scene" material="wood" pos="0 0 0.70" size="0.30 0.60 0.02"/>
-      <geom name="table_leg_fl" class="scene" material="wood" pos="0.26 0.56 0.34" size="0.025 0.025 0.34"/>
-      <geom name="table_leg_fr" class="scene" material="wood" pos="0.26 -0.56 0.34" size="0.025 0.025 0.34"/>
-      <geom name="table_leg_rl" class="scene" material="wood" pos="-0.26 0.56 0.34" size="0.025 0.025 0.34"/>
-      <geom name="table_leg_rr" class="scene" material="wood" pos="-0.26 -0.56 0.34" size="0.025 0.025 0.34"/>
-    </body>
     <!-- swerve base: origin on the floor under the footprint centre; planar joints x, y, yaw -->
     <body name="base" pos="0 0 0">
       <joint name="base_x" type="slide" axis="1 0 0" damping="50"/>
@@ -242,18 +216,6 @@
       </body>
       </body>
     </body>
-
-    <!-- open-top cardboard box for a bimanual grip: 0.26 (x) x 0.36 (y) x 0.18 (z) m outside,
-         8 mm walls, 0.4 kg; each gripper pinches the top edge of one side wall (y = +-0.176) -->
-    <body name="box" pos="0.45 0 0.81">
-      <freejoint name="box"/>
-      <inertial pos="0 0 -0.02" mass="0.4" diaginertia="0.0062 0.0038 0.0066"/>
-      <geom name="box_bottom" class="scene" material="cardboard" pos="0 0 -0.086" size="0.13 0.18 0.004"/>
-      <geom name="box_wall_left" class="scene" material="cardboard" pos="0 0.176 0.004" size="0.13 0.004 0.086"/>
-      <geom name="box_wall_right" class="scene" material="cardboard" pos="0 -0.176 0.004" size="0.13 0.004 0.086"/>
-      <geom name="box_wall_front" class="scene" material="cardboard" pos="0.126 0 0.004" size="0.004 0.172 0.086"/>
-      <geom name="box_wall_back" class="scene" material="cardboard" pos="-0.126 0 0.004" size="0.004 0.172 0.086"/>
-    </body>
   </worldbody>
 
   <contact>
@@ -299,8 +261,9 @@
   </actuator>
 
   <keyframe>
-    <!-- arms in the reference model's home pose (upper arm up, forearm forward), jaws closed -->
-    <key name="home" qpos="0 0 0 0.3 0 1.57 -1.3485 0 0 0 0 0 1.57 -1.3485 0 0 0 0 0.45 0 0.81 1 0 0 0" ctrl="0 0 0 0.3 0 0 0 0 0 0 0 0 0 0 0 0 0 0"/>
+    <!-- lift at 0.30 m, arms in the reference model's home pose (upper arm up, forearm forward),
+         jaws closed; a scene's objects start where its MJCF places them -->
+    <key name="home" qpos="0 0 0 0.3 0 1.57 -1.3485 0 0 0 0 0 1.57 -1.3485 0 0 0 0" ctrl="0 0 0 0.3 0 0 0 0 0 0 0 0 0 0 0 0 0 0"/>
   </keyframe>
 </mujoco>
 

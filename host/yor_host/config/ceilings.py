@@ -1,11 +1,15 @@
 """Hard ceilings: values the hardware or the paper says must never be exceeded (SI units).
 
-Configuration sets operating limits, which may only be at or below these (ARCHITECTURE.md,
-principle 7). Each constant names its source.
+Configuration sets operating limits, which may only be at or below these (`tighten`,
+`tighten_range`); each constant names its source.
 """
+
+from __future__ import annotations
 
 import math
 from typing import Final
+
+from yor_host.core.errors import ConfigError
 
 # Paper, Sec. "Vertical Lift": the Pico's loop gives "stable velocity control up to a maximum
 # of 35 mm/s".
@@ -87,3 +91,75 @@ PIPER_JOINT_JERK_MAX_RADPS3: Final[float] = 100.0
 # there says +-18 N*m [unconfirmed]; the code's range is what the arm decodes, so +-8 is used.
 # Out-of-range values wrap in the SDK's encoder; ours must clamp and report.
 PIPER_MIT_TORQUE_FF_MAX_NM: Final[float] = 8.0
+
+
+# -- configuration only tightens ------------------------------------------------------------------
+
+
+class LimitConfigError(ConfigError):
+    """Configuration tried to loosen a hard ceiling; ``key`` names it."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__([(key, message)])
+
+
+def require_limit(name: str, value: float, *, positive: bool = False) -> None:
+    """A limit must be finite and >= 0 (> 0 when `positive`); LimitConfigError otherwise."""
+    if not math.isfinite(value) or value < 0.0 or (positive and value == 0.0):
+        need = "> 0" if positive else ">= 0"
+        raise LimitConfigError(name, f"limit {name} = {value} must be finite and {need}")
+
+
+def tighten(
+    ceiling: float, configured: float | None, name: str, *, ceiling_name: str = ""
+) -> float:
+    """The operating cap: `configured` if it is at or below `ceiling`, else LimitConfigError.
+
+    Configuration can only tighten (ARCHITECTURE.md principle 7); None means "use the ceiling".
+    `name` is the configuration key ("base.v_max_mps"); `ceiling_name` the constant it is held to.
+    """
+    if configured is None:
+        return ceiling
+    what = f"the ceiling {ceiling_name} = {ceiling}" if ceiling_name else f"the ceiling {ceiling}"
+    if not math.isfinite(configured):
+        raise LimitConfigError(name, f"{name} = {configured} must be finite (at most {what})")
+    if configured < 0.0:
+        raise LimitConfigError(name, f"{name} = {configured} must be >= 0 (at most {what})")
+    if configured > ceiling:
+        raise LimitConfigError(
+            name, f"{name} = {configured} exceeds {what}: configuration can only tighten limits"
+        )
+    return configured
+
+
+def tighten_range(
+    ceiling_lo: float,
+    ceiling_hi: float,
+    lo: float | None,
+    hi: float | None,
+    name: str,
+    *,
+    ceiling_name: str = "",
+) -> tuple[float, float]:
+    """An operating range inside [ceiling_lo, ceiling_hi] (joint or height range); lo < hi.
+
+    None keeps the ceiling's bound. LimitConfigError names `name` and the ceiling otherwise.
+    """
+    what = ceiling_name or "the ceiling"
+    out_lo = ceiling_lo if lo is None else lo
+    out_hi = ceiling_hi if hi is None else hi
+    if not (math.isfinite(out_lo) and math.isfinite(out_hi)):
+        raise LimitConfigError(name, f"{name} range [{out_lo}, {out_hi}] must be finite")
+    if out_lo < ceiling_lo or out_hi > ceiling_hi:
+        raise LimitConfigError(
+            name,
+            f"{name} range [{out_lo}, {out_hi}] exceeds {what} [{ceiling_lo}, {ceiling_hi}]: "
+            "configuration can only tighten limits",
+        )
+    if out_lo >= out_hi:
+        raise LimitConfigError(name, f"{name} range [{out_lo}, {out_hi}] must have lo < hi")
+    return out_lo, out_hi
+
+
+# -- workspace -------------------------------------------------------------------------------------
+

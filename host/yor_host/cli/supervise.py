@@ -1,0 +1,35 @@
+"""``yor supervise``: the robot's supervisor process, until SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+
+from yor_host.cli.common import EXIT_FAIL, EXIT_OK, Subparsers, progress, robot_with_port
+
+
+def cmd_supervise(args: argparse.Namespace) -> int:
+    from yor_host.supervise import run_supervise
+
+    robot = robot_with_port(args)
+    say = progress(True)
+    # Another instance holding the lock is a YorError: main reports it.
+    result = run_supervise(robot, lock_path=args.lock, status_every_s=args.status_every,
+                           max_run_s=args.max_run, say=say)
+    for name, st in result.loops.items():
+        say(f"loop {name}: {st['iterations']} iterations, {st['overruns']} overruns, period "
+            f"p99 {(st['period_p99_s'] or 0) * 1000:.2f} ms, max "
+            f"{(st['period_max_s'] or 0) * 1000:.2f} ms")
+    return EXIT_OK if result.ok else EXIT_FAIL
+
+
+def register(sub: Subparsers) -> None:
+    sv = sub.add_parser("supervise", help="the robot's supervisor process (runs until SIGTERM)")
+    sv.add_argument("--config", metavar="FILE", help="robot.toml")
+    sv.add_argument("--port", help="lift serial port (default: lift.port in robot.toml)")
+    sv.add_argument("--lock", metavar="PATH", help="single-instance lock file "
+                                                    "(default: $XDG_RUNTIME_DIR or /tmp)")
+    sv.add_argument("--status-every", type=float, default=5.0, metavar="S",
+                    help="status line period on stderr (default 5 s)")
+    sv.add_argument("--max-run", type=float, default=None, metavar="S",
+                    help="exit after S seconds (tests)")
+    sv.set_defaults(func=cmd_supervise, json=False)

@@ -1,0 +1,134 @@
+"""The command value types, a foundation: what every command source sends the supervisor, and the
+feedback samples the subsystems report to it.
+
+- The base: :class:`yor_host.kinematics.swerve.ChassisSpeeds` (vx_mps, vy_mps, omega_radps), the
+  base's one velocity type.
+- The lift: :class:`LiftCommand` — velocity (``v_mps``), move to a shoulder height (``height_m``),
+  home, stop.
+- An arm: :class:`ArmCommand` — joint targets (``q``, rad), task targets (``pos`` m and ``quat``
+  wxyz relative to the top of the lift), hold, park, disable of a parked arm.
+- :class:`Source`: who commands (teleop over navigation over policy).
+- :class:`Feedback`: one device's sample as its subsystem reports it.
+
+Plain frozen values: the subsystems check them (naming the field and the limit) when they are
+submitted; nothing here validates, clamps or reads a clock.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+from yor_host.kinematics.swerve import ChassisSpeeds
+
+__all__ = [
+    "ARM_DISABLE",
+    "ARM_HOLD",
+    "ARM_PARK",
+    "LIFT_STOP",
+    "ArmCommand",
+    "ArmKind",
+    "ChassisSpeeds",
+    "Feedback",
+    "LiftCommand",
+    "LiftKind",
+    "Source",
+]
+
+
+class Source(enum.IntEnum):
+    """Command sources; lower value = higher priority."""
+
+    TELEOP = 1  # an operator: gamepad, Quest controllers, the CLI
+    NAVIGATION = 2
+    POLICY = 3
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """One feedback sample from a device, as its subsystem reports it.
+
+    ``device_stamp`` increases on the device (its own clock or sequence); ``boot_id`` changes when
+    the device restarts, which restarts the stamp sequence.
+    """
+
+    device: str
+    arrival_s: float
+    device_stamp: float
+    boot_id: int = 0
+    estop_input: bool | None = None
+    supply_v: float | None = None
+    faults: tuple[str, ...] = ()
+    moving: bool = False
+
+
+# -- the lift --------------------------------------------------------------------------------------
+
+LiftKind = Literal["velocity", "move", "home", "stop"]
+
+
+@dataclass(frozen=True)
+class LiftCommand:
+    """A lift command: ``v_mps`` is read for ``velocity`` (+ = up), ``height_m`` (the shoulder
+    height) for ``move``; the other kinds carry no value."""
+
+    kind: LiftKind
+    v_mps: float = 0.0
+    height_m: float = 0.0
+
+    @staticmethod
+    def velocity(v_mps: float) -> LiftCommand:
+        return LiftCommand("velocity", v_mps=v_mps)
+
+    @staticmethod
+    def move_to(height_m: float) -> LiftCommand:
+        return LiftCommand("move", height_m=height_m)
+
+    @staticmethod
+    def home() -> LiftCommand:
+        return LiftCommand("home")
+
+
+LIFT_STOP = LiftCommand("stop")
+
+
+# -- the arms --------------------------------------------------------------------------------------
+
+ArmKind = Literal["joint", "task", "hold", "park", "disable"]
+
+
+@dataclass(frozen=True)
+class ArmCommand:
+    """An arm command: ``q`` for ``joint`` (rad, (6,)); ``pos`` (m, (3,)) and ``quat`` (wxyz, (4,))
+    for ``task``, relative to the top of the lift; ``hold``, ``park`` and ``disable`` carry none."""
+
+    kind: ArmKind
+    q: tuple[float, ...] = ()
+    pos: tuple[float, ...] = ()
+    quat: tuple[float, ...] = ()
+
+    @staticmethod
+    def joint(q: Sequence[float]) -> ArmCommand:
+        return ArmCommand("joint", q=tuple(float(x) for x in q))
+
+    @staticmethod
+    def task(pos: Sequence[float], quat_wxyz: Sequence[float]) -> ArmCommand:
+        return ArmCommand("task", pos=tuple(float(x) for x in pos),
+                          quat=tuple(float(x) for x in quat_wxyz))
+
+    @staticmethod
+    def park() -> ArmCommand:
+        """Onto the park rest (approach, then seat); stream it like a target."""
+        return ARM_PARK
+
+    @staticmethod
+    def disable_parked() -> ArmCommand:
+        """Disable the motors (0x471) of an arm seated and at rest on its park rest."""
+        return ARM_DISABLE
+
+
+ARM_HOLD = ArmCommand("hold")
+ARM_PARK = ArmCommand("park")
+ARM_DISABLE = ArmCommand("disable")

@@ -1,0 +1,373 @@
+"""The simulator's ``yor`` commands: ``yor sim``, ``yor demo lift|base|arms|tally|avoid``,
+``yor map`` and ``yor faults``.
+
+The ``yor-sim`` distribution registers :func:`register` in the ``yor.commands`` entry-point group;
+the robot's CLI (``yor_host.cli``) loads it when the simulator is installed, so the robot's own
+install has none of these commands and never imports the simulator. Every command reports as the
+robot's do (:mod:`yor_host.cli.common`): one JSON object under ``--json``, progress on stderr,
+non-zero exit when it did not do what was asked.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import time
+
+from yor_host.cli.common import (
+    EXIT_FAIL,
+    EXIT_OK,
+    Subparsers,
+    add_common,
+    emit,
+    load_robot,
+    positive_int,
+    progress,
+)
+from yor_host.core.resources import package_path
+
+
+# -- yor demo lift -----------------------------------------------------------------------------
+def cmd_demo_lift(args: argparse.Namespace) -> int:
+    from hil_sim.lift_demo import run_lift_demo
+
+    robot = load_robot(args)
+    cfg = robot.lift
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    say = progress(not args.json)
+    runs = []
+    for seed in seeds:
+        runs.append(run_lift_demo(robot, seed=seed, progress=say))
+    ok = all(r.ok for r in runs)
+    obj = {
+        "ok": ok,
+        "encoder_resolution_mm": runs[0].encoder_resolution_mm,
+        "speed_cap_mm_s": cfg.speed_max_mm_s,
+        "runs": [
+            {
+                "seed": r.seed,
+                "ok": r.ok,
+                "homing_time_s": round(r.homing_time_s, 3),
+                "max_speed_mm_s": round(r.max_speed_mm_s, 3),
+                "soft_limit_violations": r.soft_limit_violations,
+                "targets": [
+                    {
+                        "target_height_m": t.target_height_m,
+                        "final_error_mm": round(t.final_error_mm, 3),
+                        "overshoot_mm": round(t.overshoot_mm, 3),
+                        "max_speed_mm_s": round(t.max_speed_mm_s, 3),
+                        "settle_time_s": round(t.settle_time_s, 3),
+                        "reached": t.reached,
+                    }
+                    for t in r.targets
+                ],
+            }
+            for r in runs
+        ],
+    }
+    res = runs[0].encoder_resolution_mm
+    lines = [f"lift demo ({len(runs)} seed(s), encoder {res:.3f} mm/count)"]
+    for r in runs:
+        worst = max(abs(t.final_error_mm) for t in r.targets)
+        lines.append(f"  seed {r.seed}: worst final error {worst:.2f} mm, max speed "
+                     f"{r.max_speed_mm_s:.1f} mm/s (cap {cfg.speed_max_mm_s:.0f}), soft-limit "
+                     f"violations {r.soft_limit_violations}: {'ok' if r.ok else 'FAILED'}")
+    emit(args, obj, "\n".join(lines))
+    return EXIT_OK if ok else EXIT_FAIL
+
+
+def cmd_demo_base(args: argparse.Namespace) -> int:
+    from hil_sim.base_demo import run_base_demo
+
+    robot = load_robot(args)
+    r = run_base_demo(robot, seed=args.seed, progress=progress(not args.json))
+    obj = {
+        "ok": r.ok, "seed": r.seed, "duration_s": round(r.duration_s, 3),
+        "path": "1 m square at heading 0, then one spin in place",
+        "odometry_final_error_mm": round(r.final_position_error_mm, 3),
+        "odometry_final_yaw_error_rad": round(r.final_yaw_error_rad, 5),
+        "odometry_max_error_mm": round(r.max_position_error_mm, 3),
+        "max_commanded_speed_mps": round(r.max_commanded_speed_mps, 4),
+        "speed_cap_mps": r.cap_mps, "max_true_speed_mps": round(r.max_true_speed_mps, 4),
+        "can_bus_load": round(r.bus_load, 4), "can_frames_per_s": round(r.frames_per_s, 1),
+        "completed": r.completed,
+    }
+    text = (f"base demo (seed {r.seed}): {'completed' if r.completed else 'NOT completed'} in "
+            f"{r.duration_s:.1f} s; odometry error {r.final_position_error_mm:.1f} mm / "
+            f"{r.final_yaw_error_rad:.4f} rad at the end (max {r.max_position_error_mm:.1f} mm); "
+            f"max commanded {r.max_commanded_speed_mps:.3f} m/s (cap {r.cap_mps:.2f}); CAN bus "
+            f"load {r.bus_load * 100:.1f} % of 1 Mbit/s: {'ok' if r.ok else 'FAILED'}")
+    emit(args, obj, text)
+    return EXIT_OK if r.ok else EXIT_FAIL
+
+
+def cmd_demo_tally(args: argparse.Namespace) -> int:
+    from hil_sim.nav_demo import run_tally
+
+    r = run_tally(load_robot(args), loops=args.loops, seed=args.seed, png=args.png,
+                  progress=progress(not args.json))
+    errs = ", ".join(f"{lp.return_error_mm:.1f}" for lp in r.loops)
+    text = (f"tally demo (seed {r.seed}, {len(r.loops)} loops): return error per loop [mm] "
+            f"{errs}; max {r.max_return_error_mm:.1f} mm (returns within "
+            f"{r.return_spread_mm:.1f} mm of their centroid), max yaw error "
+            f"{max(lp.yaw_error_rad for lp in r.loops):.4f} rad; min clearance "
+            f"{r.min_clearance_m:.3f} m ({r.min_clearance_obstacle}); max commanded "
+            f"{r.max_commanded_speed_mps:.3f} m/s (cap {r.speed_cap_mps:.2f})"
+            + (f"; picture {r.png}" if r.png else "") + f": {'ok' if r.ok else 'FAILED'}")
+    emit(args, json.loads(r.to_json()), text)
+    return EXIT_OK if r.ok else EXIT_FAIL
+
+
+def cmd_demo_avoid(args: argparse.Namespace) -> int:
+    from hil_sim.nav_demo import run_avoid
+
+    r = run_avoid(load_robot(args), seed=args.seed, png=args.png, progress=progress(not args.json))
+    lat = r.max_replan_latency_s
+    text = (f"avoid demo (seed {r.seed}): goal {'reached' if r.reached_goal else 'NOT reached'}"
+            f" in {r.duration_s:.1f} s; {len(r.replan_latencies_s)} replans on a blocked path, "
+            f"obstacle-to-new-path latency max "
+            f"{'-' if lat is None else f'{lat * 1000:.1f} ms'}; min clearance "
+            f"{r.min_clearance_m:.3f} m ({r.min_clearance_obstacle}), to the walker "
+            f"{r.min_walker_clearance_m:.3f} m; {'COLLISION' if r.collided else 'no collision'}"
+            + (f"; picture {r.png}" if r.png else "") + f": {'ok' if r.ok else 'FAILED'}")
+    emit(args, json.loads(r.to_json()), text)
+    return EXIT_OK if r.ok else EXIT_FAIL
+
+
+def cmd_map(args: argparse.Namespace) -> int:
+    from hil_sim.nav_demo import run_map
+
+    r = run_map(load_robot(args), png=args.out, seed=args.seed, progress=progress(not args.json))
+    text = (f"map (seed {r.seed}): {r.voxels} voxels, {100 * r.observed_fraction:.0f} % of the "
+            f"grid observed; {sum(leg['path_found'] for leg in r.legs)}/{len(r.legs)} tally "
+            f"legs planned; picture {r.png}")
+    emit(args, json.loads(r.to_json()), text)
+    return EXIT_OK if r.ok else EXIT_FAIL
+
+
+def cmd_demo_arms(args: argparse.Namespace) -> int:
+    from hil_sim.arms_demo import run_arms_demo
+    from hil_sim.grip_demo import run_grip
+
+    say = progress(not args.json)
+    r = run_arms_demo(load_robot(args), progress=say)
+    say("bimanual grip: both grippers pinch the box's walls and the arms raise it")
+    g = run_grip(progress=say)
+    obj = {
+        "ok": r.ok,
+        "targets": [{"arm": t.arm, "ee_position_error_mm": round(t.pos_error_mm, 3),
+                     "ee_orientation_error_deg": round(t.rot_error_deg, 3),
+                     "joint_limit_margin_min_rad": round(t.min_limit_margin_rad, 4),
+                     "peak_joint_speed_radps": round(t.peak_joint_speed_radps, 3),
+                     "reached": t.reached} for t in r.targets],
+        "joint_speed_limit_radps": r.joint_speed_limit_radps,
+        "unreachable_target_refused": r.unreachable_refused,
+        "unreachable_target_error": r.unreachable_message,
+        "push_peak_deviation_mm": round(r.push_peak_deviation_mm, 2),
+        "push_return_error_mm": round(r.push_return_error_mm, 3),
+        "joint_limits_exceeded": r.limits_exceeded,
+        "grip_succeeded": g.ok,
+        "grip_both_jaws_in_contact": g.both_in_contact,
+        "box_raised_mm": round(g.box_height_gain_m * 1000.0, 2),
+        "box_held_s": round(g.held_s, 3),
+        "box_slip_mm": round(g.slip_m * 1000.0, 2),
+        "disable_refused_before_park": r.disable_refused_unparked,
+        "parks": [{"arm": p.arm, "seated": p.seated, "park_time_s": round(p.park_time_s, 3),
+                   "disabled": p.disabled, "ee_drift_after_disable_mm": round(p.ee_drift_mm, 3),
+                   "watched_s": p.watch_s} for p in r.parks],
+    }
+    obj["ok"] = r.ok and g.ok
+    worst = max(t.pos_error_mm for t in r.targets)
+    worst_rot = max(t.rot_error_deg for t in r.targets)
+    text = (f"arms demo: {len(r.targets)} targets, worst EE error {worst:.2f} mm / "
+            f"{worst_rot:.2f} deg; unreachable target refused: "
+            f"{'yes' if r.unreachable_refused else 'NO'}; push yielded "
+            f"{r.push_peak_deviation_mm:.1f} mm and returned to {r.push_return_error_mm:.2f} mm; "
+            f"box raised {g.box_height_gain_m * 1000:.1f} mm by both grippers and held "
+            f"{g.held_s:.1f} s (slip {g.slip_m * 1000:.1f} mm); parked and disabled: "
+            + ", ".join(f"{p.arm} EE moved {p.ee_drift_mm:.2f} mm in {p.watch_s:.0f} s"
+                        if p.disabled else f"{p.arm} NOT disabled" for p in r.parks)
+            + f": {'ok' if obj['ok'] else 'FAILED'}")
+    emit(args, obj, text)
+    return EXIT_OK if obj["ok"] else EXIT_FAIL
+
+
+# -- yor sim -----------------------------------------------------------------------------------
+def cmd_sim(args: argparse.Namespace) -> int:
+    import can
+
+    from hil_sim.dynamixel_emulator import EmulatedDynamixelBus
+    from hil_sim.pico import EmulatedPico
+    from hil_sim.piper import EmulatedArms, EmulatedArmsThread
+    from hil_sim.socketcand import SocketcandServer
+    from hil_sim.spark_emulator import EmulatedBase, EmulatedBaseThread
+    from hil_sim.swerve_plant import SwervePlant
+    from yor_host.hal.swerve_config import load_swerve_config
+
+    firmware = package_path("yor_firmware", "pico_lift")
+    env = {"YOR_SIM_SEED": str(args.seed)}
+    stop = {"now": False}
+
+    def on_signal(_sig: int, _frame: object) -> None:
+        stop["now"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    def pair(name: str) -> tuple[can.BusABC, can.BusABC]:
+        ch = f"yor-sim-{name}-{os.getpid()}"
+        return (can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual", channel=ch))
+
+    buses = {name: pair(name) for name in ("swerve", "arm_left", "arm_right")}
+    swerve_cfg = load_swerve_config()
+    base = EmulatedBase(buses["swerve"][0], SwervePlant(seed=args.seed), swerve_cfg)
+    arms = EmulatedArms(buses["arm_left"][0], buses["arm_right"][0])
+    pico = EmulatedPico(env=env)
+    pico.install_firmware(firmware)
+    served = {name: b[1] for name, b in buses.items()}
+    with pico, SocketcandServer(buses=served) as server, EmulatedBaseThread(base), \
+            EmulatedArmsThread(arms), \
+            EmulatedDynamixelBus({1: "XM430-W350", 2: "XM430-W350"}) as grippers:
+        url = server.url("swerve")
+        devices = {
+            "lift": {"kind": "serial", "endpoint": pico.port,
+                     "emulates": "Raspberry Pi Pico running firmware/pico_lift/main.py under "
+                                 "the MicroPython unix port"},
+            "base": {"kind": "can", "endpoint": url,
+                     "emulates": "8 SPARK MAX/Flex controllers (firmware/swerve_can/base.toml) "
+                                 "moving the swerve base plant; --bus accepts this URL"},
+            "arm_left": {"kind": "can", "endpoint": server.url("arm_left"),
+                         "emulates": "AgileX PiPER (left) in YOR's MuJoCo world"},
+            "arm_right": {"kind": "can", "endpoint": server.url("arm_right"),
+                          "emulates": "AgileX PiPER (right) in YOR's MuJoCo world"},
+            "grippers": {"kind": "serial", "endpoint": grippers.port,
+                         "emulates": "U2D2 with two XM430-W350 Dynamixels (IDs 1 left, 2 right)"},
+        }
+        if args.json:
+            print(json.dumps({"devices": devices, "log": str(pico.log_path)}), flush=True)
+        else:
+            print(f"lift: {pico.port}  (yor lift status --port {pico.port})", flush=True)
+            print(f"base: {url}  (yor swerve verify --bus {url})", flush=True)
+            for name in ("arm_left", "arm_right", "grippers"):
+                print(f"{name}: {devices[name]['endpoint']}", flush=True)
+            print(f"log:  {pico.log_path}; Ctrl-C to stop", flush=True)
+        try:
+            while not stop["now"]:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+    for b in (bb for p in buses.values() for bb in p):
+        b.shutdown()
+    return EXIT_OK
+
+
+# -- yor faults --------------------------------------------------------------------------------
+def cmd_faults(args: argparse.Namespace) -> int:
+    from hil_sim.fault_matrix import run_matrix, run_soak
+    from hil_sim.fault_matrix_arms import run_arms_matrix
+    from hil_sim.fault_matrix_base import run_base_matrix
+
+    robot = load_robot(args)
+    say = progress(not args.json)
+    if not args.verbose:  # hundreds of deliberate transitions: the table says what matters
+        logging.getLogger("yor_host.safety").setLevel(logging.ERROR)
+    if args.soak:
+        r = run_soak(robot, sim_s=args.soak_seconds, seed=args.seed, progress=say)
+        obj = {"ok": r.ok, "simulated_s": r.sim_s, "control_steps": r.ticks,
+               "commands": r.commands, "refused_commands": r.refused,
+               "faults_injected": r.faults_injected, "estops": r.estops, "resets": r.resets,
+               "unsafe_frames": len(r.unsafe), "unsafe_examples": r.unsafe[:5],
+               "peak_memory_mb": round(r.peak_memory_mb, 2),
+               "memory_growth_mb": round(r.memory_growth_mb, 2), "crashed": r.crashed}
+        text = (f"soak: {r.sim_s:.0f} s simulated, {r.ticks} control steps, {r.commands} "
+                f"commands ({r.refused} refused), {r.faults_injected} faults, {r.resets} resets; "
+                f"unsafe frames {len(r.unsafe)}, peak memory {r.peak_memory_mb:.1f} MB, growth "
+                f"{r.memory_growth_mb:.2f} MB{', CRASHED: ' + r.crashed if r.crashed else ''}: "
+                f"{'ok' if r.ok else 'FAILED'}")
+        emit(args, obj, text)
+        return EXIT_OK if r.ok else EXIT_FAIL
+    rows = run_matrix(robot, trials=args.trials, seed=args.seed, progress=say)
+    rows += run_base_matrix(robot, trials=args.trials, seed=args.seed, progress=say)
+    rows += run_arms_matrix(robot, trials=args.trials, seed=args.seed, progress=say)
+    dicts = [r.to_dict() for r in rows]
+    ok = all(r.ok for r in rows)
+
+    def f(v: object) -> str:
+        return "-" if v is None else f"{v:g}" if isinstance(v, float) else str(v)
+
+    head = (f"{'fault':<26} {'subsystem':<9} {'detect p50/max ms':>18} {'motor off max':>13} "
+            f"{'stop p50/max ms':>16} {'recovered':>9} {'latched':>7} {'unsafe':>6}")
+    lines = [head, "-" * len(head)]
+    for d in dicts:
+        lines.append(
+            f"{d['fault']:<26} {d['subsystem']:<9} "
+            f"{f(d['detection_p50_ms']) + '/' + f(d['detection_max_ms']):>18} "
+            f"{f(d['motor_off_max_ms']):>13} "
+            f"{f(d['stop_p50_ms']) + '/' + f(d['stop_max_ms']):>16} "
+            f"{'yes' if d['recovered'] else 'NO':>9} {'yes' if d['latched'] else 'no':>7} "
+            f"{d['unsafe_frames']:>6}")
+    lines.append(f"{len(rows)} faults x {args.trials} trials: {'all ok' if ok else 'FAILURES'}")
+    emit(args, {"ok": ok, "trials_per_fault": args.trials, "faults": dicts}, "\n".join(lines))
+    return EXIT_OK if ok else EXIT_FAIL
+
+
+def register(sub: Subparsers) -> None:
+    """Add the simulator's commands to the ``yor`` parser's sub-commands."""
+    demo = sub.add_parser("demo", help="demos in simulation")
+    dsub = demo.add_subparsers(dest="demo", required=True)
+    dl = dsub.add_parser("lift", help="home, then a sequence of heights; measured on the plant")
+    add_common(dl)
+    dl.add_argument("--seed", type=int, default=0, help="plant variation seed (default 0)")
+    dl.add_argument("--seeds", type=int, default=1, metavar="N",
+                    help="run N consecutive seeds (default 1)")
+    dl.set_defaults(func=cmd_demo_lift)
+
+    db = dsub.add_parser("base", help="a closed path under the teleop profile; odometry vs truth")
+    add_common(db)
+    db.add_argument("--seed", type=int, default=0, help="plant variation seed (default 0)")
+    db.set_defaults(func=cmd_demo_base)
+
+    da = dsub.add_parser("arms", help="task-space targets for both arms, a refusal, a push")
+    add_common(da)
+    da.add_argument("--seed", type=int, default=0, help="reserved: the arms demo is deterministic")
+    da.set_defaults(func=cmd_demo_arms)
+
+    dt = dsub.add_parser("tally", help="the paper's tally-mark loop HOME->P1->P2->P3->HOME with "
+                                       "docking; return error per loop")
+    add_common(dt)
+    dt.add_argument("--loops", type=positive_int, default=10, metavar="N",
+                    help="loops (default 10)")
+    dt.add_argument("--seed", type=int, default=0, help="sensor noise and plant seed (default 0)")
+    dt.add_argument("--png", metavar="FILE", help="save the cost map with the driven path")
+    dt.set_defaults(func=cmd_demo_tally)
+
+    dv = dsub.add_parser("avoid", help="a walker crosses the planned path; replan latency, "
+                                       "clearance, goal reached")
+    add_common(dv)
+    dv.add_argument("--seed", type=int, default=0, help="sensor noise and plant seed (default 0)")
+    dv.add_argument("--png", metavar="FILE", help="save the cost map with the paths")
+    dv.set_defaults(func=cmd_demo_avoid)
+
+    mp = sub.add_parser("map", help="map the simulated room and save the cost map with the "
+                                    "planned tally legs (PNG)")
+    add_common(mp)
+    mp.add_argument("--out", default="yor_map.png", metavar="FILE",
+                    help="picture to write (default yor_map.png)")
+    mp.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
+    mp.set_defaults(func=cmd_map)
+
+    sim = sub.add_parser("sim", help="run the emulated devices until interrupted")
+    add_common(sim)
+    sim.add_argument("--seed", type=int, default=0, help="plant variation seed")
+    sim.set_defaults(func=cmd_sim)
+
+    fl = sub.add_parser("faults", help="run every fault against every subsystem in simulation")
+    add_common(fl)
+    fl.add_argument("--trials", type=int, default=5, help="trials per fault (default 5)")
+    fl.add_argument("--seed", type=int, default=0)
+    fl.add_argument("--soak", action="store_true",
+                    help="instead: randomized commands and faults for --soak-seconds")
+    fl.add_argument("--soak-seconds", type=float, default=3600.0, metavar="S",
+                    help="simulated duration of the soak (default one hour)")
+    fl.set_defaults(func=cmd_faults)
