@@ -109,3 +109,19 @@ def test_demo_base_reports_odometry_speed_and_bus_load() -> None:
     assert obj["completed"] and obj["max_commanded_speed_mps"] <= obj["speed_cap_mps"]
     assert obj["odometry_final_error_mm"] < 50.0
     assert 0.0 < obj["can_bus_load"] <= 0.5
+
+
+def test_failures_are_one_line_with_the_action_and_exit_1() -> None:
+    """Every project error (a YorError) reaches the user as one line and one JSON object."""
+    cases = [
+        (("firmware", "flash", "lift", "--port", "/dev/does-not-exist"), "flash",
+         "/dev/does-not-exist"),
+        (("arms", "park", "--left-bus", "bogus://x", "--side", "left"), "park", "bogus"),
+    ]
+    for argv, action, named in cases:
+        r = yor(*argv, "--json", timeout=60)
+        assert r.returncode == 1, r.stderr
+        obj = json.loads(r.stdout)
+        assert obj["ok"] is False and obj["action"] == action and named in obj["error"]
+        assert r.stderr.strip().splitlines()[-1] == f"yor: error: {obj['error']}"
+        assert "Traceback" not in r.stderr

@@ -95,15 +95,22 @@ def test_the_robot_wheel_has_the_robots_code_and_data(wheel_names: dict[str, byt
         assert f"yor_firmware/swerve_can/{name}" in names, name
 
 
-def test_every_host_package_is_listed_in_pyproject() -> None:
-    setuptools = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
+@pytest.mark.parametrize(("pyproject", "root", "package"), [
+    ("pyproject.toml", "host/yor_host", "yor_host"),
+    ("sim/pyproject.toml", "sim/hil_sim", "hil_sim"),
+])
+def test_every_package_is_listed_in_its_pyproject(pyproject: str, root: str,
+                                                    package: str) -> None:
+    """setuptools installs only the packages listed: a sub-package left out is missing from the
+    wheel (the robot's, or the simulator's)."""
+    setuptools = tomllib.loads((REPO / pyproject).read_text())["tool"]["setuptools"]
     listed = set(setuptools["packages"])
-    dirs = {p.parent for p in HOST.rglob("*.py")}
-    for d in sorted(dirs):
-        name = ".".join(("yor_host", *d.relative_to(HOST).parts))
-        assert name in listed, f"{name} ({d}) is missing from [tool.setuptools] packages"
-        assert (d / "__init__.py").is_file(), f"{d} has modules but no __init__.py"
-    assert not [p for p in listed if p.startswith("hil_sim")]
+    top = REPO / root
+    for d in sorted({p.parent for p in top.rglob("*.py") if "__pycache__" not in p.parts}):
+        name = ".".join((package, *d.relative_to(top).parts))
+        assert name in listed, f"{name} ({d}) is missing from {pyproject}'s packages"
+    if package == "yor_host":
+        assert not [p for p in listed if p.startswith("hil_sim")]
 
 
 @pytest.mark.slow

@@ -51,7 +51,9 @@ class Feedback:
     """One feedback sample from a device, as its subsystem reports it.
 
     ``device_stamp`` increases on the device (its own clock or sequence); ``boot_id`` changes when
-    the device restarts, which restarts the stamp sequence.
+    the device restarts, which restarts the stamp sequence. ``faults`` are the device's faults the
+    supervisor latches on; ``notices`` are conditions it records but does not latch on (e.g. the
+    lift's "host went silent" or "this boot followed a watchdog reset", which clear themselves).
     """
 
     device: str
@@ -62,6 +64,7 @@ class Feedback:
     supply_v: float | None = None
     faults: tuple[str, ...] = ()
     moving: bool = False
+    notices: tuple[str, ...] = ()
 
 
 # -- the lift --------------------------------------------------------------------------------------

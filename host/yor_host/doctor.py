@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Final, Literal
 
 from yor_lift_fw import FIRMWARE_VERSION
+from yor_lift_fw import control as fwcontrol
 
 from yor_host.config import LiftConfig, RobotConfig
 from yor_host.hal.lift import LiftDriver, LiftError, SerialTransport, Transport
@@ -43,23 +44,28 @@ FLASH_FIX: Final[str] = "flash the firmware: yor firmware flash lift"
 REFLASH_FIX: Final[str] = "reflash: yor firmware flash lift"
 CLEAR: Final[str] = "yor lift clear"
 
+# The firmware's fault names (what LiftTelemetry.faults carries), by fault bit.
+_FAULT: Final[dict[int, str]] = dict(fwcontrol.FAULT_NAMES)
+_ESTOP_FAULT: Final[str] = _FAULT[fwcontrol.F_ESTOP]
 # Latched faults: what the firmware saw, and what the builder does about it.
 _FAULT_FIXES: Final[dict[str, tuple[str, str]]] = {
-    "estop": ("e-stop fault latched", f"release the e-stop, then {CLEAR}"),
-    "stall": ("stall fault latched (drive applied, the encoder did not move)",
-              f"check the column for obstruction, then {CLEAR}"),
-    "encoder": ("encoder fault latched (implausible or reversed counts)",
-                f"check the encoder cable, connector and A/B order, then {CLEAR}"),
-    "homing_timeout": ("homing did not reach the bottom end in time",
-                       f"check the column moves freely and the motor has power, then {CLEAR} "
-                       "and yor lift home"),
+    _ESTOP_FAULT: ("e-stop fault latched", f"release the e-stop, then {CLEAR}"),
+    _FAULT[fwcontrol.F_STALL]: (
+        "stall fault latched (drive applied, the encoder did not move)",
+        f"check the column for obstruction, then {CLEAR}"),
+    _FAULT[fwcontrol.F_ENCODER]: (
+        "encoder fault latched (implausible or reversed counts)",
+        f"check the encoder cable, connector and A/B order, then {CLEAR}"),
+    _FAULT[fwcontrol.F_HOMING]: (
+        "homing did not reach the bottom end in time",
+        f"check the column moves freely and the motor has power, then {CLEAR} and yor lift home"),
 }
 # Faults that explain something but need no action.
 _FAULT_INFO: Final[dict[str, str]] = {
-    "link_timeout": "the board saw the host go silent before this session (informational; "
-                    "cleared by the handshake)",
-    "watchdog_reset": "the board's last reset was its watchdog (informational; if it repeats, "
-                      "read the board's log)",
+    _FAULT[fwcontrol.F_LINK]: "the board saw the host go silent before this session "
+                              "(informational; cleared by the handshake)",
+    _FAULT[fwcontrol.F_WDT_RESET]: "the board's last reset was its watchdog (informational; if "
+                                   "it repeats, read the board's log)",
 }
 
 
@@ -395,7 +401,7 @@ def _lift_session(driver: LiftDriver, cfg: LiftConfig, rec: _Record,
             rec.info("faults", f"{name}: {_FAULT_INFO[name]}")
         elif name in _FAULT_FIXES:
             what, fix = _FAULT_FIXES[name]
-            if name == "estop":
+            if name == _ESTOP_FAULT:
                 what += " (e-stop input open: pressed, or its loop broken)" if tel.estop_input \
                     else " (e-stop input released)"
             rec.problem("faults", what, fix)
@@ -405,7 +411,7 @@ def _lift_session(driver: LiftDriver, cfg: LiftConfig, rec: _Record,
         rec.ok("faults", "none")
     elif not latched:
         rec.ok("faults", "no latched fault")
-    if tel.estop_input and "estop" not in tel.faults:
+    if tel.estop_input and _ESTOP_FAULT not in tel.faults:
         rec.problem("estop_input", "e-stop input open (pressed, or its loop broken)",
                     f"release the e-stop (check its wiring if it is released), then {CLEAR}")
     elif tel.estop_input:

@@ -20,20 +20,23 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, cast
 
+from yor_host.core.errors import ToolError
+from yor_host.core.resources import package_path
+
 CHECKS = ("compile", "tests_cpython", "tests_micropython", "test_counts", "mypy_board")
 """Every check, in the order ``check()`` runs them."""
 
 SUMMARY_RE = re.compile(r"^(\d+) passed, (\d+) failed$")
 """The runner's last line (firmware/pico_lift/tests/runner.py)."""
 
-SIM_HINT = "pip install 'yor[sim]'"
+SIM_HINT = "pip install -e ./sim (the yor-sim distribution in this repository)"
 DEV_HINT = "pip install 'yor[dev]'"
 MPREMOTE_HINT = DEV_HINT
 
 Progress = Callable[[str], None]
 
 
-class FirmwareToolError(RuntimeError):
+class FirmwareToolError(ToolError):
     """A firmware tool could not do what was asked; the message says what and why."""
 
 
@@ -50,14 +53,9 @@ def _stderr(line: str) -> None:
 
 
 def default_firmware_dir() -> Path:
-    """The lift firmware as shipped: ``yor_firmware`` package data, else this checkout's tree."""
-    spec = importlib.util.find_spec("yor_firmware")
-    if spec is not None and spec.submodule_search_locations:
-        for location in spec.submodule_search_locations:
-            candidate = Path(location) / "pico_lift"
-            if (candidate / "main.py").is_file():
-                return candidate
-    return Path(__file__).resolve().parents[2] / "firmware" / "pico_lift"
+    """The lift firmware as shipped: ``yor_firmware`` package data (``pico_lift``), found by the
+    one resolver; raises :class:`yor_host.core.errors.ResourceNotFoundError` if it is missing."""
+    return package_path("yor_firmware", "pico_lift")
 
 
 def find_tool(name: str, hint: str) -> str:

@@ -7,7 +7,8 @@ YOR's MuJoCo world; the host side is what runs on the robot — `PiperDriver` pe
 EE error is measured on the world's true site pose. An unreachable target is refused while the
 arm holds. One arm is pushed at the EE and must yield (compliance) and return. The demo ends with
 the supported shutdown: a disable refused while the arms are not parked, both arms parked on
-their rests (:mod:`yor_host.safety.park`) and disabled, and the EE watched for 5 s after the disable.
+their rests (:mod:`yor_host.safety.park`) and disabled, and the EE watched for 5 s after the
+disable.
 """
 
 from __future__ import annotations
@@ -142,9 +143,13 @@ class ArmsSim:
         for side, cmd in (commands or {}).items():
             self.sup.submit(Source.TELEOP, f"arm_{side}", cmd, self.t)
         self.sup.step(self.t)
+        self.watch_ground_truth()
+
+    def watch_ground_truth(self) -> None:
+        """The true joint speeds' peak and whether any joint left its limits (1 mrad slack)."""
         for side in ("left", "right"):
-            q = self.world.q(side)  # type: ignore[arg-type]
-            qd = self.world.qd(side)  # type: ignore[arg-type]
+            q = self.world.q(side)
+            qd = self.world.qd(side)
             self.peak_speed = max(self.peak_speed, float(np.max(np.abs(qd))))
             if np.any(q < np.asarray(self.limits.q_min) - 1e-3) or np.any(
                     q > np.asarray(self.limits.q_max) + 1e-3):
@@ -278,8 +283,7 @@ def _run(sim: ArmsSim, say: Callable[[str], None]) -> ArmsDemoResult:
         sim.tick(hold)
     back = float(np.linalg.norm(sim.ee_true("left")[0] - p0))
     say(f"push: yielded {peak * 1000:.1f} mm, back within {back * 1000:.2f} mm")
-    sats = sum(1 for s in sim.subs.values() if s.last_mit is not None
-               for _ in s.last_mit.saturation)
+    sats = sum(len(s.controller.last_changes()) for s in sim.subs.values())
     # The supported shutdown: a disable is refused while the arm is not parked; park, disable.
     not_parked = ""
     try:

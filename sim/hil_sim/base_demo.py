@@ -18,10 +18,11 @@ from dataclasses import dataclass
 
 import can
 
-from hil_sim.spark_emulator import EmulatedBase
+from hil_sim.spark import EmulatedBase
 from hil_sim.swerve_plant import SwervePlant
 from yor_host.commands import Source
 from yor_host.config import RobotConfig
+from yor_host.core.errors import DeviceError
 from yor_host.hal import swerve_tools
 from yor_host.hal.canload import frame_bits
 from yor_host.hal.swerve import SwerveDriver
@@ -112,7 +113,7 @@ class BaseSim:
         for i in range(4):
             a = self.driver.module_angle(i)
             if a is None:
-                raise RuntimeError("no absolute-encoder reading during calibration")
+                raise DeviceError("no absolute-encoder reading during calibration")
             readings.append(a + self.swerve_cfg.modules[i].azimuth_offset_rad)
         modules = tuple(dataclasses.replace(m, azimuth_offset_rad=r)
                         for m, r in zip(self.swerve_cfg.modules, readings, strict=True))
@@ -172,7 +173,7 @@ def _run(sim: BaseSim, cfg: RobotConfig, seed: int, say: Callable[[str], None]
     sim.calibrate()
     report = sim.verify()
     if not report.ok:
-        raise RuntimeError("emulated base failed verification: " + "; ".join(report.problems))
+        raise DeviceError("emulated base failed verification: " + "; ".join(report.problems))
     say(f"verified the eight controllers in {report.duration_s:.2f} s")
     sim.plant.reset()
     for _ in range(20):

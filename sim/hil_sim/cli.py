@@ -30,7 +30,7 @@ from yor_host.cli.common import (
 from yor_host.core.resources import package_path
 
 
-# -- yor demo lift -----------------------------------------------------------------------------
+# -- yor demo lift|base|tally|avoid|arms, yor map ----------------------------------------------
 def cmd_demo_lift(args: argparse.Namespace) -> int:
     from hil_sim.lift_demo import run_lift_demo
 
@@ -199,11 +199,11 @@ def cmd_demo_arms(args: argparse.Namespace) -> int:
 def cmd_sim(args: argparse.Namespace) -> int:
     import can
 
-    from hil_sim.dynamixel_emulator import EmulatedDynamixelBus
+    from hil_sim.dynamixel import EmulatedDynamixelBus
     from hil_sim.pico import EmulatedPico
     from hil_sim.piper import EmulatedArms, EmulatedArmsThread
     from hil_sim.socketcand import SocketcandServer
-    from hil_sim.spark_emulator import EmulatedBase, EmulatedBaseThread
+    from hil_sim.spark import EmulatedBase, EmulatedBaseThread
     from hil_sim.swerve_plant import SwervePlant
     from yor_host.hal.swerve_config import load_swerve_config
 
@@ -312,8 +312,10 @@ def cmd_faults(args: argparse.Namespace) -> int:
     return EXIT_OK if ok else EXIT_FAIL
 
 
+# -- the entry point ---------------------------------------------------------------------------
 def register(sub: Subparsers) -> None:
-    """Add the simulator's commands to the ``yor`` parser's sub-commands."""
+    """Add the simulator's commands to the ``yor`` parser's sub-commands (the ``yor.commands``
+    entry point ``sim`` of the ``yor-sim`` distribution)."""
     demo = sub.add_parser("demo", help="demos in simulation")
     dsub = demo.add_subparsers(dest="demo", required=True)
     dl = dsub.add_parser("lift", help="home, then a sequence of heights; measured on the plant")

@@ -35,6 +35,8 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
+from yor_host.core.errors import RefusedError
+
 FloatArray = npt.NDArray[np.float64]
 
 # The one geom group the camera sees (MuJoCo's viewer shows groups 0-2 by default, so the scene
@@ -43,7 +45,7 @@ CAMERA_GEOM_GROUP: Final[int] = 2
 DEFAULT_CAMERA_SITE: Final[str] = "head_camera"
 
 
-class DepthCameraError(ValueError):
+class DepthCameraError(RefusedError):
     """Bad camera parameters or a model the camera cannot be used in."""
 
 

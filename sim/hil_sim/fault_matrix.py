@@ -19,9 +19,11 @@ import gc
 import random
 import statistics
 import tracemalloc
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, ClassVar, TypeVar
+
+from yor_lift_fw import control as fwcontrol
 
 from hil_sim.faults import SERIAL_FAULTS, FaultSpec, serial_injectors
 from hil_sim.lift_demo import home
@@ -37,6 +39,7 @@ from yor_host.safety.supervisor import State, SupervisorError
 REST_MPS = 0.0005
 FAULT_HOLD_S = 1.5  # how long each fault is kept on
 WATCH_AFTER_CLEAR_S = 1.0
+_ENCODER_FAULT = dict(fwcontrol.FAULT_NAMES)[fwcontrol.F_ENCODER]  # needs homing again
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,24 @@ LIFT_FAULTS: tuple[FaultSpec | SupervisorFault, ...] = (
                     "the e-stop loop opens (read by the Pico, reported to the host)"),
     SupervisorFault("estop_software", "estop_sw", "a software e-stop request"),
 )
+
+
+@dataclass(frozen=True)
+class MatrixFault:
+    """One fault of a CAN subsystem's matrix: ``kind`` (what that matrix's ``_apply`` does), its
+    parameters and what the trial expects (one of the subclass's ``EXPECTS``)."""
+
+    EXPECTS: ClassVar[tuple[str, ...]] = ()
+
+    name: str
+    kind: str
+    description: str
+    expect: str = ""
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.expect not in self.EXPECTS:
+            raise ValueError(f"fault {self.name}: expect must be one of {self.EXPECTS}")
 
 
 @dataclass
@@ -185,26 +206,18 @@ class LiftRun:
         return self.sim.duty == 0 and abs(self.sim.plant.velocity_mps) < REST_MPS
 
 
-def _apply(run: LiftRun, fault: FaultSpec | SupervisorFault) -> None:
+def _switch(run: LiftRun, fault: FaultSpec | SupervisorFault, on: bool) -> None:
+    """Start (``on``) or stop ``fault`` at the simulator's time (a software e-stop only starts:
+    it stays latched until a reset)."""
     now = run.sim.now()
     if isinstance(fault, FaultSpec):
-        fault.apply(run.sim, now)
+        (fault.apply if on else fault.clear)(run.sim, now)
     elif fault.kind == "operator_silent":
-        run.operator_alive = False
+        run.operator_alive = not on
     elif fault.kind == "estop_hw":
-        run.sim.estop = True
-    elif fault.kind == "estop_sw":
+        run.sim.estop = on
+    elif fault.kind == "estop_sw" and on:
         run.s.supervisor.request_estop("fault matrix", now)
-
-
-def _clear(run: LiftRun, fault: FaultSpec | SupervisorFault) -> None:
-    now = run.sim.now()
-    if isinstance(fault, FaultSpec):
-        fault.clear(run.sim, now)
-    elif fault.kind == "operator_silent":
-        run.operator_alive = True
-    elif fault.kind == "estop_hw":
-        run.sim.estop = False
 
 
 def _detected(run: LiftRun, fault: FaultSpec | SupervisorFault) -> bool:
@@ -229,7 +242,7 @@ def run_trial(cfg: RobotConfig, fault: FaultSpec | SupervisorFault, seed: int) -
         assert run.sim.plant.velocity_mps > 0.01, "the lift was not moving before the fault"
         run.check()
         t0 = run.sim.now()
-        _apply(run, fault)
+        _switch(run, fault, True)
 
         def watch() -> None:
             t = run.sim.now() - t0
@@ -245,7 +258,7 @@ def run_trial(cfg: RobotConfig, fault: FaultSpec | SupervisorFault, seed: int) -
         run.spin(FAULT_HOLD_S, watch)
         sup = s.supervisor
         trial.latched = sup.state("lift") in (State.FAULT, State.ESTOPPED)
-        _clear(run, fault)
+        _switch(run, fault, False)
         x0 = run.sim.plant.position_m
         run.spin(WATCH_AFTER_CLEAR_S)
         trial.resumed_without_reset = abs(run.sim.plant.position_m - x0) > 0.002
@@ -256,7 +269,7 @@ def run_trial(cfg: RobotConfig, fault: FaultSpec | SupervisorFault, seed: int) -
             s.enable()
         tel = s.driver.telemetry
         reason = " ".join(tr.reason for tr in sup.transitions)
-        if tel is None or not tel.homed or "encoder" in reason or "restarted" in reason:
+        if tel is None or not tel.homed or _ENCODER_FAULT in reason or "restarted" in reason:
             home(s)
         h = cfg.lift.travel_to_height_m(run.sim.plant.position_m)
         s.run(LiftCommand.move_to(h + 0.1 if h < 0.9 else h - 0.1))
@@ -270,18 +283,30 @@ def run_trial(cfg: RobotConfig, fault: FaultSpec | SupervisorFault, seed: int) -
     return trial
 
 
-def run_matrix(cfg: RobotConfig, trials: int = 5, seed: int = 0,
-               progress: Callable[[str], None] | None = None) -> list[Row]:
-    rows = []
-    for fault in LIFT_FAULTS:
-        ts = [run_trial(cfg, fault, seed + i) for i in range(trials)]
-        row = Row(fault.name, "lift", fault.description, ts)
+FaultT = TypeVar("FaultT")
+
+
+def run_faults(faults: Iterable[FaultT], run_trial: Callable[[FaultT, int], Trial],
+               make_row: Callable[[FaultT, list[Trial]], Row], trials: int, seed: int,
+               progress: Callable[[str], None] | None,
+               summary: Callable[[FaultT, dict[str, Any]], str]) -> list[Row]:
+    """Every fault ``trials`` times (seeds ``seed``, ``seed + 1``, ...), one row per fault; after
+    each row, ``progress`` gets ``summary(fault, row.to_dict())`` and whether the row is ok."""
+    rows: list[Row] = []
+    for fault in faults:
+        row = make_row(fault, [run_trial(fault, seed + i) for i in range(trials)])
         rows.append(row)
         if progress is not None:
-            d = row.to_dict()
-            progress(f"{fault.name:<22} stop max {d['stop_max_ms']} ms, "
-                     f"{'ok' if row.ok else 'FAILED'}")
+            progress(f"{summary(fault, row.to_dict())}, {'ok' if row.ok else 'FAILED'}")
     return rows
+
+
+def run_matrix(cfg: RobotConfig, trials: int = 5, seed: int = 0,
+               progress: Callable[[str], None] | None = None) -> list[Row]:
+    return run_faults(
+        LIFT_FAULTS, lambda fault, s: run_trial(cfg, fault, s),
+        lambda fault, ts: Row(fault.name, "lift", fault.description, ts), trials, seed, progress,
+        lambda fault, d: f"{fault.name:<22} stop max {d['stop_max_ms']} ms")
 
 
 @dataclass
@@ -346,13 +371,13 @@ def run_soak(cfg: RobotConfig, sim_s: float = 3600.0, seed: int = 0,
             # Faults at random, one at a time, each for a random while.
             if active is None and rng.random() < 0.002:
                 active = rng.choice(faults)
-                _apply(run, active)
+                _switch(run, active, True)
                 fault_until = now + rng.uniform(0.1, 3.0)
                 res.faults_injected += 1
                 if isinstance(active, SupervisorFault):
                     res.estops += 1
             elif active is not None and now >= fault_until:
-                _clear(run, active)
+                _switch(run, active, False)
                 active = None
             # The operator's recovery: reset and enable when stopped and the fault has cleared.
             if active is None and sup.state("lift") is not State.ENABLED and rng.random() < 0.02:

@@ -1,7 +1,7 @@
 """``yor faults`` for the arms: every arm fault in lock-step simulation, measured.
 
 One trial: build an :class:`ArmTrialSim` (a :class:`hil_sim.arms_demo.ArmsSim` whose host
-drivers send through a :class:`hil_sim.fault_matrix_base.TapBus`, the left one over a
+drivers send through a :class:`hil_sim.faults.TapBus`, the left one over a
 :class:`hil_sim.faults.FaultyBus`; the left emulated PiPER publishes through a second FaultyBus
 so it can be muted), bring both arms up, stream a joint target to the left arm (teleop,
 re-submitted every tick), inject the fault mid-motion, watch it for ``FAULT_HOLD_S``, clear it,
@@ -30,17 +30,16 @@ from __future__ import annotations
 
 import functools
 import random
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import Any, Literal
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal
 
 import can
 import numpy as np
 
 from hil_sim.arms_demo import ArmsSim
-from hil_sim.fault_matrix import Row, Trial
-from hil_sim.fault_matrix_base import TapBus
-from hil_sim.faults import FaultyBus
+from hil_sim.fault_matrix import MatrixFault, Row, Trial, run_faults
+from hil_sim.faults import FaultyBus, TapBus
 from yor_host.commands import ArmCommand, Source
 from yor_host.config import RobotConfig
 from yor_host.core.errors import CommandError
@@ -66,22 +65,14 @@ RECOVERED_MM = 20.0  # EE displacement in RECOVERY_S that counts as "moves again
 HOLD_DRIFT_MAX_MM = 40.0  # a hold's max EE drift from the pose at the fault (measured <= 30)
 Q_TOL_RAD = 1e-3  # MIT q field resolution is 0.38 mrad
 
-EXPECTS = ("hold", "either", "device_hold")
-
 
 @dataclass(frozen=True)
-class ArmFault:
+class ArmFault(MatrixFault):
     """One arm fault: ``kind`` (what :func:`_apply` does), its parameters and its expectation."""
 
-    name: str
-    kind: str
-    description: str
-    expect: str = "hold"
-    params: Mapping[str, Any] = field(default_factory=dict)
+    EXPECTS: ClassVar[tuple[str, ...]] = ("hold", "either", "device_hold")
 
-    def __post_init__(self) -> None:
-        if self.expect not in EXPECTS:
-            raise ValueError(f"fault {self.name}: expect must be one of {EXPECTS}")
+    expect: str = "hold"
 
 
 ARM_FAULTS: tuple[ArmFault, ...] = (
@@ -142,7 +133,7 @@ class ArmTap:
         except pf.PiperFrameError as e:
             self.violations.append(f"undecodable frame {msg.arbitration_id:#05x}: {e} ({where})")
             return
-        if isinstance(cmd, pf.MitCommand):
+        if isinstance(cmd, pf.MitJointCommand):
             self.mit_frames += 1
             z = self._zero
             if abs(cmd.kp) < z["kp"] and abs(cmd.kd) < z["kd"] and abs(cmd.tau) < z["tau"]:
@@ -227,13 +218,7 @@ class ArmTrialSim(ArmsSim):
                 except CommandError as e:
                     self.refused.append(str(e))
             self.last_output = self.sup.step(self.t)[SUBSYSTEM]
-        for side in ("left", "right"):
-            q = self.world.q(side)  # type: ignore[arg-type]
-            qd = self.world.qd(side)  # type: ignore[arg-type]
-            self.peak_speed = max(self.peak_speed, float(np.max(np.abs(qd))))
-            if np.any(q < np.asarray(self.limits.q_min) - 1e-3) or np.any(
-                    q > np.asarray(self.limits.q_max) + 1e-3):
-                self.limit_exceeded = True
+        self.watch_ground_truth()
 
     def spin(self, seconds: float, each: Callable[[], None] | None = None) -> None:
         for _ in range(round(seconds / self.period)):
@@ -314,9 +299,7 @@ def _apply(sim: ArmTrialSim, fault: ArmFault) -> None:
     elif k == "status":
         sim.arms[SIDE].inject_status(int(p["code"]))
     elif k == "can":
-        for direction in ("tx", "rx"):
-            for name, value in dict(p.get(direction, {})).items():
-                setattr(getattr(sim.faulty, direction), name, value)
+        sim.faulty.set_faults(tx=p.get("tx"), rx=p.get("rx"))
     elif k == "host_killed":
         sim.host_alive = False
     elif k == "estop_sw":
@@ -435,17 +418,13 @@ def run_arms_matrix(cfg: RobotConfig, trials: int = 3, seed: int = 0,
     """Every fault of ``faults`` (default :data:`ARM_FAULTS`) ``trials`` times (seeds ``seed``,
     ``seed + 1``, ...); one :class:`ArmRow` (subsystem "arm_left") per fault; gains, limits
     and timeouts from ``cfg.arms``."""
-    rows: list[Row] = []
-    for fault in faults:
-        ts: list[Trial] = [run_arm_trial(cfg, fault, seed + i) for i in range(trials)]
-        row = ArmRow(fault.name, SUBSYSTEM, fault.description, ts, expect=fault.expect)
-        rows.append(row)
-        if progress is not None:
-            d = row.to_dict()
-            progress(f"{fault.name:<26} {SUBSYSTEM}: expect {fault.expect}, detection max "
-                     f"{d['detection_max_ms']} ms, max drift {d['max_drift_mm']} mm, "
-                     f"{'ok' if row.ok else 'FAILED'}")
-    return rows
+    return run_faults(
+        faults, lambda fault, s: run_arm_trial(cfg, fault, s),
+        lambda fault, ts: ArmRow(fault.name, SUBSYSTEM, fault.description, ts,
+                                 expect=fault.expect),
+        trials, seed, progress,
+        lambda fault, d: f"{fault.name:<26} {SUBSYSTEM}: expect {fault.expect}, detection max "
+                         f"{d['detection_max_ms']} ms, max drift {d['max_drift_mm']} mm")
 
 
 def _fmt(x: float | None) -> str:

@@ -28,16 +28,16 @@ from __future__ import annotations
 
 import math
 import random
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import can
 
 from hil_sim.base_demo import BaseSim
-from hil_sim.fault_matrix import Row, Trial
-from hil_sim.faults import FaultyBus
-from hil_sim.spark_emulator import ControlType
+from hil_sim.fault_matrix import MatrixFault, Row, Trial, run_faults
+from hil_sim.faults import FaultyBus, TapBus
+from hil_sim.spark import ControlType
 from yor_host.commands import Source
 from yor_host.config import RobotConfig
 from yor_host.core.errors import CommandError
@@ -64,22 +64,14 @@ SPEED_MARGIN = 1.1  # true speed may overshoot the commanded one a little, never
 TOL_MPS = 1e-3  # setpoints are float32 on the wire; FK of a discretized twist
 _EPS = 1e-6
 
-EXPECTS = ("stop", "safe", "either", "undetected")
-
 
 @dataclass(frozen=True)
-class BaseFault:
+class BaseFault(MatrixFault):
     """One base fault: ``kind`` (what :func:`_apply` does), its parameters and its expectation."""
 
-    name: str
-    kind: str
-    description: str
-    expect: str = "stop"
-    params: Mapping[str, Any] = field(default_factory=dict)
+    EXPECTS: ClassVar[tuple[str, ...]] = ("stop", "safe", "either", "undetected")
 
-    def __post_init__(self) -> None:
-        if self.expect not in EXPECTS:
-            raise ValueError(f"fault {self.name}: expect must be one of {EXPECTS}")
+    expect: str = "stop"
 
 
 BASE_FAULTS: tuple[BaseFault, ...] = (
@@ -208,27 +200,19 @@ class CanTap:
 
     def check(self) -> list[str]:
         """Judge the frames sent since the last check (whole ticks); returns the new violations."""
-        new: list[str] = []
-        frames = self.frames[self._checked:]
-        # Only judge complete ticks: the last time stamp may still be filling.
-        if frames and frames[-1].t_s >= self.now() - 1e-12:
-            last_t = frames[-1].t_s
-            frames = [f for f in frames if f.t_s < last_t]
-        i = 0
-        while i < len(frames):
-            j = i
-            while j < len(frames) and frames[j].t_s == frames[i].t_s:
-                j += 1
-            new.extend(self._judge_tick(frames[i:j]))
-            i = j
-        self._checked += len(frames)
-        self.violations.extend(new)
-        return new
+        return self._judge(complete_ticks_only=True)
 
     def flush(self) -> list[str]:
         """Judge everything, the last tick included (end of a run)."""
+        return self._judge(complete_ticks_only=False)
+
+    def _judge(self, complete_ticks_only: bool) -> list[str]:
         new: list[str] = []
         frames = self.frames[self._checked:]
+        # Only judge complete ticks: the last time stamp may still be filling.
+        if complete_ticks_only and frames and frames[-1].t_s >= self.now() - 1e-12:
+            last_t = frames[-1].t_s
+            frames = [f for f in frames if f.t_s < last_t]
         i = 0
         while i < len(frames):
             j = i
@@ -314,29 +298,6 @@ class CanTap:
                            f"{self.yaw_cap:.3f} rad/s, at {t:.3f} s")
         self.ticks_checked += 1
         return bad
-
-
-class TapBus(can.BusABC):
-    """A pass-through python-can bus that hands every frame sent to ``record`` first."""
-
-    def __init__(self, inner: can.BusABC, record: Callable[[can.Message], None]) -> None:
-        self.inner = inner
-        self._record = record
-        self.channel_info = f"tap({inner.channel_info})"
-        self._can_protocol = inner.protocol
-        super().__init__(channel=inner.channel_info)
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self._record(msg)
-        self.inner.send(msg, timeout)
-
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.inner.recv(timeout), True
-
-    def shutdown(self) -> None:
-        if self._is_shutdown:
-            return
-        super().shutdown()  # the inner bus is owned by whoever made it
 
 
 # -- the simulated base with a faultable host side ---------------------------------------------
@@ -444,7 +405,7 @@ class BaseTrialSim(BaseSim):
         for (_module, role), c in self.base.controllers.items():
             if role is not Role.DRIVE or not c.is_enabled(t):
                 continue
-            if c.control_type is not ControlType.VELOCITY or c.setpoint != 0.0:
+            if c.motor.control_type is not ControlType.VELOCITY or c.motor.setpoint != 0.0:
                 return False
         return True
 
@@ -521,9 +482,7 @@ def _apply(sim: BaseTrialSim, fault: BaseFault) -> None:
         dev = _silence_id(sim, str(p["module"]), str(p["role"]))
         fb.silence(dev, mask=sf.DEVICE_ID_MASK, extended=True)
     elif k == "can":
-        for direction in ("tx", "rx"):
-            for name, value in dict(p.get(direction, {})).items():
-                setattr(getattr(fb, direction), name, value)
+        fb.set_faults(tx=p.get("tx"), rx=p.get("rx"))
     elif k == "bus_off":
         fb.bus_off = True
     elif k == "swap":
@@ -648,17 +607,13 @@ def run_base_matrix(cfg: RobotConfig, trials: int = 5, seed: int = 0,
                     faults: tuple[BaseFault, ...] = BASE_FAULTS) -> list[Row]:
     """Every fault of ``faults`` (default :data:`BASE_FAULTS`) ``trials`` times (seeds ``seed``,
     ``seed + 1``, ...); one :class:`BaseRow` (subsystem "base") per fault."""
-    rows: list[Row] = []
-    for fault in faults:
-        ts: list[Trial] = [run_base_trial(cfg, fault, seed + i) for i in range(trials)]
-        row = BaseRow(fault.name, "base", fault.description, ts, expect=fault.expect)
-        rows.append(row)
-        if progress is not None:
-            d = row.to_dict()
-            progress(f"{fault.name:<26} base: expect {fault.expect}, stop max "
-                     f"{d['stop_max_ms']} ms, {'ok' if row.ok else 'FAILED'}")
-    return rows
+    return run_faults(
+        faults, lambda fault, s: run_base_trial(cfg, fault, s),
+        lambda fault, ts: BaseRow(fault.name, "base", fault.description, ts, expect=fault.expect),
+        trials, seed, progress,
+        lambda fault, d: f"{fault.name:<26} base: expect {fault.expect}, stop max "
+                         f"{d['stop_max_ms']} ms")
 
 
 __all__ = ["BASE_FAULTS", "BASE_FAULTS_BY_NAME", "BaseFault", "BaseRow", "BaseTrial",
-           "BaseTrialSim", "CanTap", "TapBus", "run_base_matrix", "run_base_trial"]
+           "BaseTrialSim", "CanTap", "run_base_matrix", "run_base_trial"]

@@ -5,7 +5,7 @@ Built on :class:`hil_sim.arms_demo.ArmsSim` (emulated PiPERs in the MuJoCo world
 
 The grippers take the real path as far as the emulators allow: per arm a host
 :class:`yor_host.hal.gripper.GripperDriver` talks Protocol 2.0 over a pty to an
-:class:`hil_sim.dynamixel_emulator.EmulatedDynamixelBus` (one XM430-W350, current-based position
+:class:`hil_sim.dynamixel.EmulatedDynamixelBus` (one XM430-W350, current-based position
 mode). Every 5 ms control tick the jaw torque in MuJoCo is computed from the emulated servo's
 control table — torque enable, goal position and the current ceiling (min(goal current, current
 limit)) — as the servo's position loop saturated at that current, times the motor's torque
@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hil_sim.arms_demo import ArmsSim
-from hil_sim.dynamixel_emulator import EmulatedDynamixelBus, JawModel
+from hil_sim.dynamixel import EmulatedDynamixelBus, JawModel
 from yor_host.commands import ArmCommand
 from yor_host.hal import gripper as g
 from yor_host.hal.gripper import GripperDriver

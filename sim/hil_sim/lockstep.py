@@ -9,7 +9,6 @@ an in-memory byte pipe carrying exactly the bytes a serial port would. The real-
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,9 +18,10 @@ from yor_lift_fw import protocol, ticks
 from yor_lift_fw.app import LiftApp
 
 from yor_host.config import LiftConfig
+from yor_host.core.resources import package_path
 from yor_host.hal.lift import LiftClient, LiftDriver, LiftError
 
-_MP_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "mp")
+_MP_DIR = str(package_path("hil_sim", "mp"))
 if _MP_DIR not in sys.path:
     sys.path.append(_MP_DIR)  # appended: hil_sim/mp's machine/rp2 must not shadow anything here
 

@@ -52,6 +52,7 @@ from hil_sim.depth_camera import (
     assign_camera_groups,
 )
 from hil_sim.scene import compile_scene, scene_spec
+from yor_host.core.errors import RefusedError
 from yor_host.kinematics.se2 import SE2
 
 ROBOT_BODY: Final[str] = "base"
@@ -98,7 +99,7 @@ _AVOID_APPROACH: Final[tuple[tuple[float, float], ...]] = ((-2.40, 2.50), (-0.90
 _AVOID_EXIT: Final[tuple[float, float]] = (0.20, -2.75)
 
 
-class NavWorldError(ValueError):
+class NavWorldError(RefusedError):
     """A bad argument for the navigation world (unknown obstacle set, lift out of range...)."""
 
 

@@ -9,22 +9,24 @@ import sys
 import tempfile
 import threading
 import time
-import tty
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO, Self
 
+from hil_sim.pty_port import close_fds, open_raw_pty
+from yor_host.core.errors import DeviceError
+from yor_host.core.resources import package_path
+from yor_host.firmware_tools import SIM_HINT, firmware_files
+
 RESET_EXIT_CODE = 42
 """Exit status of the simulated ``machine.reset()`` and of a watchdog expiry (hil_sim/mp)."""
 
-SIM_MP_DIR = Path(__file__).resolve().parent / "mp"
+SIM_MP_DIR = package_path("hil_sim", "mp")
 """The simulated ``machine``, ``rp2``, ``simhw``: first on MICROPYPATH, shadowing the built-ins."""
 
-INSTALL_HINT = "pip install 'yor[sim]'"
 
-
-class PicoError(RuntimeError):
+class PicoError(DeviceError):
     """The emulated Pico could not be set up or started."""
 
 
@@ -43,20 +45,8 @@ def find_micropython() -> str:
         return found
     raise MicroPythonNotFoundError(
         f"the MicroPython unix port ('micropython') was not found in {candidates[0].parent} "
-        f"or on PATH; it comes with the simulator extra: {INSTALL_HINT}"
+        f"or on PATH; it comes with the simulator: {SIM_HINT}"
     )
-
-
-def _firmware_files(src_dir: Path) -> list[Path]:
-    """What goes onto the board, relative to the firmware directory: main.py and lib/**.py."""
-    files = [Path("main.py")] if (src_dir / "main.py").is_file() else []
-    lib = src_dir / "lib"
-    if lib.is_dir():
-        for path in sorted(lib.rglob("*.py")):
-            rel = path.relative_to(src_dir)
-            if "__pycache__" not in rel.parts:
-                files.append(rel)
-    return files
 
 
 class EmulatedPico:
@@ -133,7 +123,7 @@ class EmulatedPico:
         """Copy a firmware tree's main.py and lib/**.py (not tests) into the flash directory, as
         ``yor firmware flash`` would, but offline. Returns the copied paths, relative."""
         src = Path(src_dir)
-        files = _firmware_files(src)
+        files = firmware_files(src)
         if not files:
             raise PicoError(f"{src} holds no main.py and no lib/*.py: not a firmware directory")
         for rel in files:
@@ -160,10 +150,7 @@ class EmulatedPico:
             raise PicoError("the emulated Pico is already started")
         if self.micropython is None:
             self.micropython = find_micropython()
-        master, slave = os.openpty()
-        tty.setraw(slave)
-        self._master, self._slave = master, slave
-        self._port = os.ttyname(slave)
+        self._master, self._slave, self._port = open_raw_pty()
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "ab", buffering=0)  # closed in stop()
         self._stopping.clear()
@@ -192,12 +179,7 @@ class EmulatedPico:
             self.phase = "off"
             self._proc = None
             self._changed.notify_all()
-        for fd in (self._master, self._slave):
-            if fd is not None:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
+        close_fds(self._master, self._slave)
         self._master = self._slave = None
         log = self._log
         self._log = None

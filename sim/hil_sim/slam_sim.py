@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from yor_host.core.errors import RefusedError
 from yor_host.kinematics.se2 import SE2
 
 # How much truth history `step` keeps beyond the latency [project choice]: enough for any stamp
@@ -58,7 +59,7 @@ from yor_host.kinematics.se2 import SE2
 _HISTORY_MARGIN_S = 0.2
 
 
-class SlamSimError(ValueError):
+class SlamSimError(RefusedError):
     """A bad SLAM noise parameter or a bad `step` call (time going backwards, non-finite pose)."""
 
 

@@ -62,6 +62,7 @@ from types import TracebackType
 
 import can
 
+from yor_host.core import errors
 from yor_host.hal.canbus import socketcand_url
 
 log = logging.getLogger(__name__)
@@ -77,7 +78,7 @@ _DLC = re.compile(r"[0-8]")
 _BINDABLE = {"127.0.0.1": "127.0.0.1", "localhost": "127.0.0.1"}
 
 
-class ProtocolError(ValueError):
+class ProtocolError(errors.ProtocolError):
     """A client command the server rejects; the text goes into ``< error ... >``."""
 
 

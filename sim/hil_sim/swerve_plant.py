@@ -59,6 +59,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from yor_host.core.errors import RefusedError
+
 N_MODULES = 4
 MODULE_NAMES = ("FL", "FR", "RR", "RL")
 _TWO_PI = 2.0 * math.pi
@@ -69,7 +71,7 @@ _MAX_FRICTION_ITERATIONS = 12
 _FRICTION_TOLERANCE = 0.01
 
 
-class SwervePlantError(ValueError):
+class SwervePlantError(RefusedError):
     """A parameter or an input the swerve plant cannot accept."""
 
 

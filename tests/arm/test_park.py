@@ -1,6 +1,6 @@
-"""The park definition (yor_host.safety.park) against the model: poses inside the limits and clear of
-the stops, the rest touched only where meant, gravity pushing the arm onto the rest, the workspace
-clear of the rest, and the at-rest check's messages."""
+"""The park definition (yor_host.safety.park) against the model: poses inside the limits and clear
+of the stops, the rest touched only where meant, gravity pushing the arm onto the rest, the
+workspace clear of the rest, and the at-rest check's messages."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from yor_host.safety import park as pk
 from yor_host.arm.model import YorModel
 from yor_host.config.arms import JointLimits
+from yor_host.safety import park as pk
 
 LIM = JointLimits.piper()
 HOME = np.array([0.0, 1.57, -1.3485, 0.0, 0.0, 0.0])

@@ -20,10 +20,11 @@ from typing import Any
 
 import pytest
 
+from yor_host.core.resources import package_path
 from yor_host.firmware_tools import make_stub_dirs
 
 REPO = Path(__file__).resolve().parents[2]
-MP_DIR = REPO / "sim" / "hil_sim" / "mp"
+MP_DIR = package_path("hil_sim", "mp")
 FW_DIR = REPO / "firmware" / "pico_lift"
 LIB_DIR = FW_DIR / "lib"
 BIN_DIR = Path(sys.executable).parent

@@ -22,8 +22,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pioemu import ShiftRegister, State, emulate
 
+from yor_host.core.resources import package_path
+
 REPO = Path(__file__).resolve().parents[2]
-MP_DIR = REPO / "sim" / "hil_sim" / "mp"
+MP_DIR = package_path("hil_sim", "mp")
 LIB_DIR = REPO / "firmware" / "pico_lift" / "lib"
 
 UP = (0, 1, 3, 2)  # state s = B << 1 | A while counting up (A leads B)

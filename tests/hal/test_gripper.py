@@ -9,7 +9,8 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from hil_sim import dynamixel_emulator as emu
+from hil_sim import dynamixel as emu
+from hil_sim.dynamixel.protocol import ERR_ACCESS
 from yor_host.hal import gripper as g
 from yor_host.hal.gripper import GripperDriver, GripperState
 
@@ -83,8 +84,9 @@ def test_current_limit_is_clamped_to_the_model_and_reported(bus: emu.EmulatedDyn
     assert bus.servo(1).register(g.ADDR_CURRENT_LIMIT) == 1193
     assert d.current_limit_ma == pytest.approx(1193 * 2.69)
     [clamp] = d.clamps
-    assert (clamp.name, clamp.requested, clamp.unit) == ("current_limit", 5000.0, "mA")
-    assert clamp.applied == pytest.approx(1193 * 2.69)
+    assert (clamp.field, clamp.requested) == ("current_limit", 5000.0)
+    assert clamp.limit == "XM430-W350 current limit range 0..3209 mA"
+    assert clamp.sent == pytest.approx(1193 * 2.69)
     d.disconnect()
 
 
@@ -149,11 +151,12 @@ def test_close_on_nothing_is_not_a_grip(bus: emu.EmulatedDynamixelBus,
 def test_grip_current_above_the_limit_is_clamped(driver: GripperDriver) -> None:
     applied = driver.close(5000.0)
     assert applied == pytest.approx(driver.current_limit_ma)
-    assert driver.clamps[-1].name == "goal_current"
+    assert driver.clamps[-1].field == "goal_current"
     assert driver.clamps[-1].requested == 5000.0
     driver.set_position(3.0)
-    assert driver.clamps[-1].name == "position"
-    assert driver.clamps[-1].applied == 1.2
+    assert driver.clamps[-1].field == "position"
+    assert driver.clamps[-1].sent == 1.2
+    assert "jaw travel" in driver.clamps[-1].limit and "rad" in driver.clamps[-1].limit
 
 
 def test_hold_keeps_the_grip(bus: emu.EmulatedDynamixelBus, driver: GripperDriver) -> None:
@@ -270,7 +273,7 @@ def test_refused_write_names_the_error(bus: emu.EmulatedDynamixelBus) -> None:
     d.connect()
     with pytest.raises(g.GripperRefusedError, match="access error") as info:
         d._write(g.ADDR_OPERATING_MODE, 1, 3, "operating mode")  # EEPROM, torque on
-    assert info.value.error == emu.ERR_ACCESS
+    assert info.value.error == ERR_ACCESS
     assert d.stats.refused == 1
     d.disconnect()
 

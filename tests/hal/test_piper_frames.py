@@ -21,6 +21,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from yor_host.core.changes import Change
 from yor_host.hal import piper_frames as pf
 
 piper_sdk = pytest.importorskip("piper_sdk")
@@ -227,8 +228,8 @@ def test_torque_out_of_range_sdk_wraps_ours_clamps(sdk: SdkOnVirtualBus) -> None
     ours = pf.encode_mit(2, 0.0, 0.0, 0.0, 0.0, 9.0)
     assert ours.data != sdk_data
     assert pf.decode_mit(ours.arb_id, ours.data).tau == pytest.approx(8.0)
-    assert ours.clamps == [pf.Clamp("tau", 9.0, 8.0, (-8.0, 8.0), 2)]
-    assert "joint 2 tau" in str(ours.clamps[0])
+    assert ours.clamps == [Change("tau", 9.0, 8.0, "range -8..8 N*m", 2)]
+    assert str(ours.clamps[0]) == "joint 2 tau: 9 -> 8 (range -8..8 N*m)"
 
 
 def test_negative_torque_out_of_range_sdk_wraps_positive() -> None:
@@ -257,7 +258,7 @@ def test_position_out_of_range_sdk_raises_ours_clamps(sdk: SdkOnVirtualBus) -> N
         sdk.iface.JointMitCtrl(1, 13.0, 0.0, 0.0, 0.0, 0.0)
     ours = pf.encode_mit(1, 13.0, 0.0, 0.0, 0.0, 0.0)
     assert pf.decode_mit(ours.arb_id, ours.data).q == pytest.approx(12.5)
-    assert ours.clamps[0].range == (-12.5, 12.5)
+    assert ours.clamps[0].limit == "range -12.5..12.5 rad"
 
 
 @given(vals=st.tuples(*(st.floats(-1e6, 1e6) for _ in range(5))))

@@ -9,7 +9,7 @@ from collections.abc import Iterator
 import can
 import pytest
 
-from hil_sim.spark_emulator import EmulatedBase
+from hil_sim.spark import EmulatedBase
 from hil_sim.swerve_plant import SwervePlant
 from yor_host.hal import spark_frames as sf
 from yor_host.hal.spark import (

@@ -20,7 +20,8 @@ from yor_host.hal import spark_params as sp
 
 REPO = Path(__file__).resolve().parents[2]
 DATA = REPO / "firmware" / "swerve_can"
-SHARED_SPEC = REPO.parent / "shared" / "specs" / "rev" / sf.FRAMES_SPEC_FILE
+# sha256 of REV's published spark-frames-2.0.0-dev.11.json (firmware/swerve_can/README.md).
+REV_SPEC_SHA256 = "5c16cd12de3c69366939c1a36f69cb48b03298ce988305b8f06c7aa7d8d78f4c"
 ALL_FRAMES = sorted(sf.FRAMES.frames)
 
 
@@ -35,9 +36,11 @@ def test_spec_loads_every_frame_of_reves_file() -> None:
     assert sf.data_dir() == DATA
 
 
-@pytest.mark.skipif(not SHARED_SPEC.is_file(), reason="shared spec not beside this checkout")
 def test_repository_copy_is_verbatim() -> None:
-    assert (DATA / sf.FRAMES_SPEC_FILE).read_bytes() == SHARED_SPEC.read_bytes()
+    import hashlib
+
+    digest = hashlib.sha256((DATA / sf.FRAMES_SPEC_FILE).read_bytes()).hexdigest()
+    assert digest == REV_SPEC_SHA256
 
 
 def test_signal_types_in_the_spec_are_exactly_the_four_handled() -> None:

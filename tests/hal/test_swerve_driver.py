@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import can
 import pytest
 
-from hil_sim.spark_emulator import EmulatedBase
+from hil_sim.spark import EmulatedBase
 from hil_sim.swerve_plant import SwervePlant
 from yor_host.hal import spark_frames as sf
 from yor_host.hal.swerve import FRAMES_PER_TICK, SwerveDriver

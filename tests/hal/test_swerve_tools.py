@@ -11,9 +11,10 @@ from dataclasses import dataclass
 import can
 import pytest
 
-from hil_sim.spark_emulator import EmulatedBase, ResultCode
+from hil_sim.spark import EmulatedBase
 from hil_sim.swerve_plant import SwervePlant
 from yor_host.hal import spark_frames as sf
+from yor_host.hal.spark import ParamResult
 from yor_host.hal.swerve_config import Role, SwerveConfig, load_swerve_config
 from yor_host.hal.swerve_tools import UPDATE_HINT, configure, verify
 
@@ -209,8 +210,8 @@ def test_configure_reports_a_refused_write_by_result_code(
     original = node._write
     wrap_enable = sf.parameter("Position PID Wrap Enable").id
 
-    def refuse(param_id: int, raw: int) -> ResultCode:
-        return ResultCode.INVALID_ID if param_id == wrap_enable else original(param_id, raw)
+    def refuse(param_id: int, raw: int) -> ParamResult:
+        return ParamResult.INVALID_ID if param_id == wrap_enable else original(param_id, raw)
 
     monkeypatch.setattr(node, "_write", refuse)
     node.set_parameter("Position PID Wrap Enable", False)
@@ -224,7 +225,7 @@ def test_configure_reports_a_refused_write_by_result_code(
 def test_verify_over_socketcand_in_real_time(cfg: SwerveConfig) -> None:
     """RTR requests cross socketcand as ``< send ID 8 >`` (python-can has no true RTR there)."""
     from hil_sim.socketcand import SocketcandServer
-    from hil_sim.spark_emulator import EmulatedBaseThread
+    from hil_sim.spark import EmulatedBaseThread
     from yor_host.hal.canbus import open_bus, socketcand_url
 
     name = f"test_swerve_tools_sc_{next(_names)}"

@@ -37,8 +37,9 @@ CLASSES = {
 
 
 def test_the_shipped_file_states_exactly_the_dataclass_defaults() -> None:
-    # The defaults in yor_host/nav/params.py are the one definition (each with its source); the
-    # shipped robot.toml must say the same, so code built with defaults and the robot agree.
+    # The defaults in yor_host/config/nav_params.py are the one definition (each with its
+    # source); the shipped robot.toml must say the same, so code built with defaults and the
+    # robot agree.
     for section, cls in CLASSES.items():
         assert getattr(CFG.nav, section) == cls(), section
 

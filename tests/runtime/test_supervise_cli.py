@@ -37,7 +37,7 @@ def test_supervise_runs_refuses_a_second_instance_and_stops_cleanly(tmp_path: Pa
     import can
 
     from hil_sim.socketcand import SocketcandServer
-    from hil_sim.spark_emulator import EmulatedBase, EmulatedBaseThread
+    from hil_sim.spark import EmulatedBase, EmulatedBaseThread
     from hil_sim.swerve_plant import SwervePlant
 
     channel = f"supervise-test-{os.getpid()}"

@@ -1,4 +1,4 @@
-"""The emulated Dynamixel bus (hil_sim/dynamixel_emulator.py) driven by the official
+"""The emulated Dynamixel bus (sim/hil_sim/dynamixel/) driven by the official
 ``dynamixel_sdk`` over a pty: the SDK is the cross-check of the emulator's Protocol 2.0."""
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ import serial
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hil_sim import dynamixel_emulator as emu
+from hil_sim import dynamixel as emu
+from hil_sim.dynamixel import protocol as wire
 from yor_host.hal import gripper as g
 
 PH: Any = dxl.PacketHandler(2.0)
@@ -96,9 +97,9 @@ def test_eeprom_write_with_torque_on_is_refused(port: Any) -> None:
     ok(*PH.write1ByteTxRx(port, 1, g.ADDR_TORQUE_ENABLE, 1))
     result, error = PH.write1ByteTxRx(port, 1, g.ADDR_OPERATING_MODE, 5)
     assert result == dxl.COMM_SUCCESS
-    assert error == emu.ERR_ACCESS
+    assert error == wire.ERR_ACCESS
     result, error = PH.write2ByteTxRx(port, 1, g.ADDR_CURRENT_LIMIT, 100)
-    assert error == emu.ERR_ACCESS
+    assert error == wire.ERR_ACCESS
     mode, result, error = PH.read1ByteTxRx(port, 1, g.ADDR_OPERATING_MODE)
     assert (mode, result, error) == (g.MODE_POSITION, dxl.COMM_SUCCESS, 0)
     ok(*PH.write1ByteTxRx(port, 1, g.ADDR_TORQUE_ENABLE, 0))
@@ -107,21 +108,21 @@ def test_eeprom_write_with_torque_on_is_refused(port: Any) -> None:
 
 def test_range_limit_length_and_access_errors(port: Any) -> None:
     # XL430: no current sensing, no current-based position mode, no current items.
-    assert PH.write1ByteTxRx(port, 2, g.ADDR_OPERATING_MODE, 5)[1] == emu.ERR_DATA_RANGE
-    assert PH.write2ByteTxRx(port, 2, g.ADDR_CURRENT_LIMIT, 100)[1] == emu.ERR_ACCESS
-    assert PH.write2ByteTxRx(port, 2, g.ADDR_GOAL_CURRENT, 100)[1] == emu.ERR_ACCESS
+    assert PH.write1ByteTxRx(port, 2, g.ADDR_OPERATING_MODE, 5)[1] == wire.ERR_DATA_RANGE
+    assert PH.write2ByteTxRx(port, 2, g.ADDR_CURRENT_LIMIT, 100)[1] == wire.ERR_ACCESS
+    assert PH.write2ByteTxRx(port, 2, g.ADDR_GOAL_CURRENT, 100)[1] == wire.ERR_ACCESS
     # XM430: goal current above the current limit; read-only; partial item; beyond the table.
     ok(*PH.write2ByteTxRx(port, 1, g.ADDR_CURRENT_LIMIT, 400))
-    assert PH.write2ByteTxRx(port, 1, g.ADDR_GOAL_CURRENT, 401)[1] == emu.ERR_DATA_LIMIT
-    assert PH.write2ByteTxRx(port, 1, g.ADDR_CURRENT_LIMIT, 1194)[1] == emu.ERR_DATA_RANGE
-    assert PH.write4ByteTxRx(port, 1, g.ADDR_PRESENT_POSITION, 0)[1] == emu.ERR_ACCESS
-    assert PH.write1ByteTxRx(port, 1, g.ADDR_GOAL_POSITION, 0)[1] == emu.ERR_DATA_LENGTH
-    assert PH.write1ByteTxRx(port, 1, 1, 0)[1] == emu.ERR_DATA_LENGTH  # inside model number
-    assert PH.readTxRx(port, 1, 140, 20)[2] == emu.ERR_ACCESS
+    assert PH.write2ByteTxRx(port, 1, g.ADDR_GOAL_CURRENT, 401)[1] == wire.ERR_DATA_LIMIT
+    assert PH.write2ByteTxRx(port, 1, g.ADDR_CURRENT_LIMIT, 1194)[1] == wire.ERR_DATA_RANGE
+    assert PH.write4ByteTxRx(port, 1, g.ADDR_PRESENT_POSITION, 0)[1] == wire.ERR_ACCESS
+    assert PH.write1ByteTxRx(port, 1, g.ADDR_GOAL_POSITION, 0)[1] == wire.ERR_DATA_LENGTH
+    assert PH.write1ByteTxRx(port, 1, 1, 0)[1] == wire.ERR_DATA_LENGTH  # inside model number
+    assert PH.readTxRx(port, 1, 140, 20)[2] == wire.ERR_ACCESS
     # Position mode: a goal outside the position limits is a limit error.
-    assert PH.write4ByteTxRx(port, 1, g.ADDR_GOAL_POSITION, 5000)[1] == emu.ERR_DATA_LIMIT
+    assert PH.write4ByteTxRx(port, 1, g.ADDR_GOAL_POSITION, 5000)[1] == wire.ERR_DATA_LIMIT
     # An instruction the emulator does not implement.
-    assert PH.factoryReset(port, 1, 0xFF)[1] == emu.ERR_INSTRUCTION
+    assert PH.factoryReset(port, 1, 0xFF)[1] == wire.ERR_INSTRUCTION
 
 
 def test_reg_write_waits_for_action(port: Any) -> None:
@@ -178,8 +179,8 @@ def test_reboot_is_silent_while_booting_and_resets_ram(bus: emu.EmulatedDynamixe
     ok(*PH.write1ByteTxRx(port, 1, g.ADDR_TORQUE_ENABLE, 1))
     bus.inject_hardware_error(1, g.HW_OVERLOAD)
     _v, result, error = PH.read1ByteTxRx(port, 1, g.ADDR_HARDWARE_ERROR)
-    assert result == dxl.COMM_SUCCESS and error == emu.ERR_ALERT  # alert bit, no error number
-    assert PH.reboot(port, 1) == (dxl.COMM_SUCCESS, emu.ERR_ALERT)
+    assert result == dxl.COMM_SUCCESS and error == wire.ERR_ALERT  # alert bit, no error number
+    assert PH.reboot(port, 1) == (dxl.COMM_SUCCESS, wire.ERR_ALERT)
     assert PH.ping(port, 1)[1] == dxl.COMM_RX_TIMEOUT  # still booting
     time.sleep(0.08)
     assert PH.read1ByteTxRx(port, 1, g.ADDR_HARDWARE_ERROR) == (0, dxl.COMM_SUCCESS, 0)
@@ -233,7 +234,7 @@ payloads = st.builds(_with_ffffd, st.lists(st.integers(0, 255), min_size=3, max_
 
 @given(st.binary(max_size=300))
 def test_crc_matches_the_sdk(data: bytes) -> None:
-    assert emu.crc16(data) == PH.updateCRC(0, list(data), len(data))
+    assert wire.crc16(data) == PH.updateCRC(0, list(data), len(data))
 
 
 def _sdk_stuff(dxl_id: int, instruction: int, params: bytes) -> bytes:
@@ -245,15 +246,15 @@ def _sdk_stuff(dxl_id: int, instruction: int, params: bytes) -> bytes:
 
 def _unstuffed_packet(dxl_id: int, instruction: int, params: bytes) -> bytes:
     length = len(params) + 3
-    head = emu.HEADER + bytes([dxl_id, length & 0xFF, length >> 8, instruction]) + params
-    crc = emu.crc16(head)
+    head = wire.HEADER + bytes([dxl_id, length & 0xFF, length >> 8, instruction]) + params
+    crc = wire.crc16(head)
     return head + bytes([crc & 0xFF, crc >> 8])
 
 
 def _sdk_round_trip_loses(data: bytes) -> bool:
     """The SDK's removeStuffing(addStuffing(x)) != x (its unstuffer works in place and, after
     dropping one FD, can match a second FF FF FD FD made of already-shifted bytes)."""
-    pkt = [*emu.HEADER, 1, (len(data) + 4) & 0xFF, 0, emu.INST_STATUS, 0, *data, 0, 0]
+    pkt = [*wire.HEADER, 1, (len(data) + 4) & 0xFF, 0, wire.INST_STATUS, 0, *data, 0, 0]
     stuffed = PH.addStuffing(pkt)
     length = stuffed[5] | (stuffed[6] << 8)
     back = PH.removeStuffing(list(stuffed))
@@ -265,34 +266,34 @@ def _sdk_round_trip_loses(data: bytes) -> bool:
 def test_instruction_packets_against_the_sdk(data: list[int], dxl_id: int,
                                              address: int) -> None:
     params = bytes([address & 0xFF, address >> 8, *data])
-    ours = emu.encode_packet(dxl_id, emu.INST_WRITE, params)
+    ours = wire.encode_packet(dxl_id, wire.INST_WRITE, params)
     # Our stuffing and CRC are the SDK's stuffer's, byte for byte.
-    assert ours[:-2] == _sdk_stuff(dxl_id, emu.INST_WRITE, params)
-    assert emu.crc16(ours[:-2]) == PH.updateCRC(0, list(ours[:-2]), len(ours) - 2)
+    assert ours[:-2] == _sdk_stuff(dxl_id, wire.INST_WRITE, params)
+    assert wire.crc16(ours[:-2]) == PH.updateCRC(0, list(ours[:-2]), len(ours) - 2)
     assert b"\xff\xff\xfd\xfd" in ours[7:]
-    assert emu.PacketParser().feed(ours) == [emu.Packet(dxl_id, emu.INST_WRITE, params)]
+    assert wire.PacketParser().feed(ours) == [wire.Packet(dxl_id, wire.INST_WRITE, params)]
     # Found here: the SDK's txPacket ignores addStuffing's result when it grows the packet,
     # so what it puts on the wire is unstuffed (dynamixel-sdk 4.1.0). If this assertion
     # starts failing, the SDK was fixed: the packet must then equal ``ours``.
     cap = CapturePort()
     assert PH.writeTxOnly(cap, dxl_id, address, len(data), data) == dxl.COMM_SUCCESS
-    assert cap.written[0] == _unstuffed_packet(dxl_id, emu.INST_WRITE, params)
+    assert cap.written[0] == _unstuffed_packet(dxl_id, wire.INST_WRITE, params)
     # The emulator still takes such a packet (length and CRC agree; an FF FF FD not followed
     # by FD is kept) unless the data itself holds FF FF FD FD, which any receiver unstuffs.
     if b"\xff\xff\xfd\xfd" not in params:
-        assert emu.PacketParser().feed(cap.written[0]) == [
-            emu.Packet(dxl_id, emu.INST_WRITE, params)]
+        assert wire.PacketParser().feed(cap.written[0]) == [
+            wire.Packet(dxl_id, wire.INST_WRITE, params)]
 
 
 @given(payloads, st.integers(0, 252), st.integers(0, 0x7F))
 def test_status_packets_parse_in_the_sdk(data: list[int], dxl_id: int, error: int) -> None:
-    raw = emu.encode_status(dxl_id, error, bytes(data))
-    assert raw[:-2] == _sdk_stuff(dxl_id, emu.INST_STATUS, bytes([error, *data]))
-    assert emu.unstuff(emu.stuff(bytes(data))) == bytes(data)
+    raw = wire.encode_status(dxl_id, error, bytes(data))
+    assert raw[:-2] == _sdk_stuff(dxl_id, wire.INST_STATUS, bytes([error, *data]))
+    assert wire.unstuff(wire.stuff(bytes(data))) == bytes(data)
     rx, result = PH.rxPacket(CapturePort(raw), False)
     assert result == dxl.COMM_SUCCESS
     length = rx[5] | (rx[6] << 8)
-    assert rx[4] == dxl_id and rx[7] == emu.INST_STATUS and rx[8] == error
+    assert rx[4] == dxl_id and rx[7] == wire.INST_STATUS and rx[8] == error
     got = bytes(rx[9: 9 + length - 4])
     assert got == bytes(data) or _sdk_round_trip_loses(bytes(data))
 
@@ -306,9 +307,9 @@ def test_stuffing_exhaustively_on_the_reserved_alphabet() -> None:
     for n in range(3, 7):
         for combo in itertools.product((0xFF, 0xFD, 0x00, 0x01), repeat=n):
             data = bytes(combo)
-            assert emu.unstuff(emu.stuff(data)) == data
-            raw = emu.encode_status(7, 0, data)
-            assert raw[:-2] == _sdk_stuff(7, emu.INST_STATUS, b"\x00" + data)
+            assert wire.unstuff(wire.stuff(data)) == data
+            raw = wire.encode_status(7, 0, data)
+            assert raw[:-2] == _sdk_stuff(7, wire.INST_STATUS, b"\x00" + data)
             rx, result = PH.rxPacket(CapturePort(raw), False)
             assert result == dxl.COMM_SUCCESS
             got = bytes(rx[9: 9 + (rx[5] | (rx[6] << 8)) - 4])
@@ -344,7 +345,7 @@ def raw(bus: emu.EmulatedDynamixelBus) -> Iterator[serial.Serial]:
     s.close()
 
 
-PING_1 = emu.encode_packet(1, emu.INST_PING)
+PING_1 = wire.encode_packet(1, wire.INST_PING)
 
 
 def test_bad_crc_gets_no_reply(bus: emu.EmulatedDynamixelBus, raw: serial.Serial) -> None:
@@ -354,19 +355,19 @@ def test_bad_crc_gets_no_reply(bus: emu.EmulatedDynamixelBus, raw: serial.Serial
     assert bus.parser.stats.bad_crc == 1
     raw.write(PING_1)
     reply = raw.read(14)
-    assert reply == emu.encode_status(1, 0, bytes([0xFC, 0x03, 48]))  # 1020 = 0x03FC
+    assert reply == wire.encode_status(1, 0, bytes([0xFC, 0x03, 48]))  # 1020 = 0x03FC
 
 
 def test_truncated_packet_gets_no_reply_and_the_next_is_served(
         bus: emu.EmulatedDynamixelBus, raw: serial.Serial) -> None:
-    read = emu.encode_packet(1, emu.INST_READ, bytes([132, 0, 4, 0]))
+    read = wire.encode_packet(1, wire.INST_READ, bytes([132, 0, 4, 0]))
     raw.write(read[:9] + b"\x13\x37" + PING_1)  # cut short, junk, then a whole ping
-    assert raw.read(14) == emu.encode_status(1, 0, bytes([0xFC, 0x03, 48]))
+    assert raw.read(14) == wire.encode_status(1, 0, bytes([0xFC, 0x03, 48]))
     assert raw.read(64) == b""
     assert bus.parser.stats.truncated == 1
     raw.write(read[:10])  # cut short with nothing after it: dropped after the timeout
     assert raw.read(64) == b""
-    time.sleep(emu.INTER_BYTE_TIMEOUT_S * 2)
+    time.sleep(wire.INTER_BYTE_TIMEOUT_S * 2)
     raw.write(PING_1)
     assert len(raw.read(14)) == 14
     assert bus.parser.stats.truncated == 2
@@ -433,7 +434,7 @@ def test_sustained_maximum_current_latches_overload() -> None:
     _run(servo, 0.4)
     assert servo.hardware_error == g.HW_OVERLOAD
     assert not servo.torque_enabled
-    assert servo.status_error() == emu.ERR_ALERT
+    assert servo.status_error() == wire.ERR_ALERT
     # Torque cannot come back before a reboot.
     assert servo.write(g.ADDR_TORQUE_ENABLE, b"\x01", 0.0) == 0
     assert not servo.torque_enabled

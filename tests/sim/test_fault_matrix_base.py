@@ -106,7 +106,7 @@ def test_latched_faults_never_resume_by_themselves(rows: dict[str, dict[str, Any
 
 def test_host_death_stops_the_base_within_heartbeat_timeout_plus_deceleration(
         rows: dict[str, dict[str, Any]]) -> None:
-    from hil_sim.spark_emulator import DEFAULT_HEARTBEAT_TIMEOUT_S
+    from hil_sim.spark import DEFAULT_HEARTBEAT_TIMEOUT_S
 
     d = rows["host_killed"]
     period_ms = CFG.base.control_period_s * 1000.0

@@ -500,6 +500,24 @@ def test_loss_rate_matches_the_configured_probability(channel: str, peer: can.Bu
     assert run(2) != got
 
 
+def test_set_faults_switches_named_fields_in_place_and_refuses_unknown_or_bad_ones(
+        faulty: FaultyBus, peer: can.BusABC) -> None:
+    tx, rx = faulty.tx, faulty.rx
+    faulty.set_faults(tx={"loss_prob": 1.0}, rx={"delay_s": 0.05})
+    assert faulty.tx is tx and faulty.rx is rx  # in place: references stay valid
+    assert (tx.loss_prob, tx.delay_s, rx.loss_prob, rx.delay_s) == (1.0, 0.0, 0.0, 0.05)
+    faulty.send(_msg(1))
+    assert _drain(peer) == [] and faulty.stats.tx.lost == 1
+    with pytest.raises(ValueError, match="loss_rate"):
+        faulty.set_faults(tx={"loss_rate": 0.1})
+    with pytest.raises(ValueError, match="loss_prob"):
+        faulty.set_faults(tx={"loss_prob": 0.0}, rx={"loss_prob": 2.0})
+    assert tx.loss_prob == 1.0 and rx.loss_prob == 0.0  # a refused call changes nothing
+    faulty.clear()
+    faulty.send(_msg(2))
+    assert _ids(_drain(peer)) == [2]
+
+
 def test_delay_delivers_after_the_delay(faulty: FaultyBus, peer: can.BusABC,
                                         clock: FakeClock) -> None:
     faulty.tx.delay_s = 0.05

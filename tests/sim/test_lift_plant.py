@@ -10,7 +10,9 @@ from pathlib import Path
 
 import pytest
 
-MP_DIR = Path(__file__).resolve().parents[2] / "sim" / "hil_sim" / "mp"
+from yor_host.core.resources import package_path
+
+MP_DIR = package_path("hil_sim", "mp")
 sys.path.insert(0, str(MP_DIR))
 
 import lift_plant  # noqa: E402

@@ -22,10 +22,10 @@ from hil_sim.piper import (
     EmulatedArmsThread,
     PiperEmulatorError,
 )
-from yor_host.safety import park
 from yor_host.arm.model import Arm, YorModel
 from yor_host.hal import piper_frames as pf
 from yor_host.hal.piper import PiperDriver
+from yor_host.safety import park
 
 _channels = itertools.count()
 PERIOD = 0.005  # the host's 200 Hz control period

@@ -1,5 +1,6 @@
-"""The simulator's scene (hil_sim.scene): the room and the box from hil_sim's models, the robot's MJCF
-from the host's package data attached once, with its names, its physics and its qpos layout."""
+"""The simulator's scene (hil_sim.scene): the room and the box from hil_sim's models, the robot's
+MJCF from the host's package data attached once, with its names, its physics and its qpos
+layout."""
 
 from __future__ import annotations
 

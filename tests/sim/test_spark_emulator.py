@@ -1,4 +1,4 @@
-"""The emulated SPARK MAX/Flex base (hil_sim/spark_emulator.py) seen from the bus, frames through
+"""The emulated SPARK MAX/Flex base (sim/hil_sim/spark/) seen from the bus, frames through
 the project's codec (yor_host.hal.spark_frames), on python-can virtual buses."""
 
 from __future__ import annotations
@@ -13,16 +13,15 @@ import can
 import pytest
 
 from hil_sim.socketcand import SocketcandServer
-from hil_sim.spark_emulator import (
+from hil_sim.spark import (
     PRODUCT_ID,
     EmulatedBase,
     EmulatedBaseThread,
     EmulatedSpark,
-    ResultCode,
-    SparkKind,
 )
 from hil_sim.swerve_plant import SwervePlant, SwervePlantParams
 from yor_host.hal import spark_frames as sf
+from yor_host.hal.spark import ControllerType, ParamResult
 from yor_host.hal.swerve_config import Role, SwerveConfig, load_swerve_config
 
 CFG: SwerveConfig = load_swerve_config()
@@ -288,7 +287,7 @@ def test_status_frames_arrive_at_their_configured_periods(rig: Rig) -> None:
     assert all(d["FAULTS_AND_STICKY_FAULTS"] == 0xFFFFFFFF for d in legacy)
     # a period is a parameter: STATUS_0 of device 1 at 5 ms
     fl = CFG.module("FL").drive_id
-    assert rig.write(fl, "Status 0 Period", 5)["RESULT_CODE"] == ResultCode.SUCCESS
+    assert rig.write(fl, "Status 0 Period", 5)["RESULT_CODE"] == ParamResult.SUCCESS
     rig.rx.clear()
     rig.run(1.0)
     assert abs(Counter((n, d) for _, n, d, _ in rig.rx)[("STATUS_0", fl)] - 200) <= 1
@@ -327,7 +326,7 @@ def test_parameter_write_read_back_and_result_codes(rig: Rig) -> None:
     p0 = sf.parameter("P 0").id
     raw = sf.pack_parameter_value(p0, 0.0625)
     resp = rig.write(dev, p0, raw)
-    assert resp["RESULT_CODE"] == ResultCode.SUCCESS
+    assert resp["RESULT_CODE"] == ParamResult.SUCCESS
     assert resp["PARAMETER_TYPE"] == int(sf.ParamType.FLOAT32) and resp["VALUE"] == raw
     assert rig.read(dev, p0) == raw
     # every configured parameter reads back as base.toml expects
@@ -336,15 +335,15 @@ def test_parameter_write_read_back_and_result_codes(rig: Rig) -> None:
     product = sf.parameter("Product Id").id
     before = rig.read(dev, product)
     resp = rig.write(dev, product, 1234)
-    assert resp["RESULT_CODE"] == ResultCode.ACCESS_MODE and resp["VALUE"] == before
-    assert rig.read(dev, product) == before == PRODUCT_ID[SparkKind.SPARK_FLEX]
+    assert resp["RESULT_CODE"] == ParamResult.ACCESS_MODE and resp["VALUE"] == before
+    assert rig.read(dev, product) == before == PRODUCT_ID[ControllerType.SPARK_FLEX]
     assert 4 not in sf.PARAMETERS
-    assert rig.write(dev, 4, 1)["RESULT_CODE"] == ResultCode.INVALID_ID
-    assert rig.write(dev, "Inverted", 7)["RESULT_CODE"] == ResultCode.MISMATCHED_TYPE
+    assert rig.write(dev, 4, 1)["RESULT_CODE"] == ParamResult.INVALID_ID
+    assert rig.write(dev, "Inverted", 7)["RESULT_CODE"] == ParamResult.MISMATCHED_TYPE
     nan = sf.parameter("F 0").id
-    assert rig.write(dev, nan, 0x7FC00000)["RESULT_CODE"] == ResultCode.INVALID
-    assert rig.write(dev, "Idle Mode", 9)["RESULT_CODE"] == ResultCode.INVALID
-    assert rig.write(dev, "CAN ID", 63)["RESULT_CODE"] == ResultCode.INVALID
+    assert rig.write(dev, nan, 0x7FC00000)["RESULT_CODE"] == ParamResult.INVALID
+    assert rig.write(dev, "Idle Mode", 9)["RESULT_CODE"] == ParamResult.INVALID
+    assert rig.write(dev, "CAN ID", 63)["RESULT_CODE"] == ParamResult.INVALID
     types = rig.request("GET_PARAMETER_0_TO_15_TYPES", dev)
     assert types is not None
     assert types["TYPE_13"] == int(sf.ParamType.FLOAT32) and types["TYPE_4"] == 0
@@ -365,7 +364,7 @@ def test_persist_survives_a_power_cycle_and_an_unpersisted_write_does_not(rig: R
 
 
 def test_can_id_write_moves_the_address(rig: Rig) -> None:
-    assert rig.write(1, "CAN ID", 20)["RESULT_CODE"] == ResultCode.SUCCESS
+    assert rig.write(1, "CAN ID", 20)["RESULT_CODE"] == ParamResult.SUCCESS
     assert rig.read(1, 0) is None
     assert rig.read(20, 0) == 20
 
@@ -434,8 +433,8 @@ def test_swapped_ids_show_in_replies(rig: Rig) -> None:
     fl = CFG.module("FL")
     rig.base.swap_ids(("FL", Role.DRIVE), ("FL", Role.AZIMUTH))
     product = sf.parameter("Product Id").id
-    assert rig.read(fl.drive_id, product) == PRODUCT_ID[SparkKind.SPARK_MAX]
-    assert rig.read(fl.azimuth_id, product) == PRODUCT_ID[SparkKind.SPARK_FLEX]
+    assert rig.read(fl.drive_id, product) == PRODUCT_ID[ControllerType.SPARK_MAX]
+    assert rig.read(fl.azimuth_id, product) == PRODUCT_ID[ControllerType.SPARK_FLEX]
     assert rig.read(fl.drive_id, 0) == fl.drive_id  # CAN ID param is the address it answers on
     interface = rig.request("GET_MOTOR_INTERFACE", fl.drive_id)
     assert interface is not None and interface["MOTOR_INTERFACE"] == 1  # a SPARK MAX
@@ -502,7 +501,7 @@ def test_single_spark_defaults_are_revs() -> None:
     assert spark.parameter("Idle Mode") == sf.enum_value("IdleMode", "COAST")
     assert spark.parameter("Status 1 Period") == 250
     assert spark.parameter("CAN ID") == 9
-    assert spark.parameter("Product Id") == PRODUCT_ID[SparkKind.SPARK_MAX]
+    assert spark.parameter("Product Id") == PRODUCT_ID[ControllerType.SPARK_MAX]
 
 
 # -- another thread over socketcand -----------------------------------------------------------

@@ -1,12 +1,12 @@
 """One arm's 200 Hz control step: target -> Ruckig reference -> gravity + stiffness -> MIT command.
 
-`ArmController` is a step function with explicit time (ARCHITECTURE.md principle 2): the runner
+`ArmController` is a step function with explicit time (docs/architecture.md principle 2): the runner
 calls `step(now, q, qd)` (tracking) or `hold(now, q, qd)` (the arm's stop) once per period with the
-measured joint state and sends the returned `MitCommand` through the supervisor. Targets arrive
-between steps: `set_joint_target` (joint space) or `set_task_target` (task space, relative to the
-lift top: IK runs once per new target, never in the step). A refused target (outside the joint
-limits, unreachable, or a trajectory that would overshoot a limit) raises with a clear message and
-leaves the arm doing what it did (following its previous plan, or holding).
+measured joint state and sends the returned `StiffnessCommand` through the supervisor. Targets
+arrive between steps: `set_joint_target` (joint space) or `set_task_target` (task space, relative
+to the lift top: IK runs once per new target, never in the step). A refused target (outside the
+joint limits, unreachable, or a trajectory that would overshoot a limit) raises with a clear message
+and leaves the arm doing what it did (following its previous plan, or holding).
 
 Modes: HOLD (start-up and after `hold`): the pose latched when the hold began is held with gravity
 + stiffness and zero velocity reference, never zero torque. TRACK: the Ruckig reference is followed;
@@ -27,7 +27,7 @@ import numpy.typing as npt
 
 from yor_host.arm.ik import ArmIK, IKError, IKResult, IKTarget
 from yor_host.arm.stiffness import (
-    MitCommand,
+    StiffnessCommand,
     StiffnessGains,
     hold_command,
     stiffness_command,
@@ -35,6 +35,7 @@ from yor_host.arm.stiffness import (
 from yor_host.arm.trajectory import JointTrajectory, TrajectoryError
 from yor_host.config import ceilings
 from yor_host.config.arms import JointLimits
+from yor_host.core.changes import Change
 from yor_host.core.errors import UnreachableError
 
 FloatArray = npt.NDArray[np.float64]
@@ -105,7 +106,7 @@ class ArmController:
         self._q_meas: FloatArray | None = None
         self._last_now = -math.inf
         self._last_ik: IKResult | None = None
-        self._last_cmd: MitCommand | None = None
+        self._last_cmd: StiffnessCommand | None = None
 
     @classmethod
     def from_model(cls, model: Any, arm: str, gains: StiffnessGains, **kwargs: Any
@@ -121,8 +122,12 @@ class ArmController:
 
     # -- status ------------------------------------------------------------------------------
 
+    def last_changes(self) -> list[Change]:
+        """What the law changed in the command it last returned (feed-forward saturations)."""
+        return self._last_cmd.changes() if self._last_cmd is not None else []
+
     @property
-    def last_command(self) -> MitCommand | None:
+    def last_command(self) -> StiffnessCommand | None:
         return self._last_cmd
 
     def status(self) -> ArmStatus:
@@ -219,7 +224,7 @@ class ArmController:
         return qa, qda
 
     def step(self, now: float, q: npt.ArrayLike, qd: npt.ArrayLike,
-             lift_travel_m: float = 0.0) -> MitCommand:
+             lift_travel_m: float = 0.0) -> StiffnessCommand:
         """One period: q [rad], qd [rad/s] measured (6,) at `now` [s]. In HOLD, holds."""
         if self.mode is Mode.HOLD:
             return self.hold(now, q, qd, lift_travel_m)
@@ -231,7 +236,7 @@ class ArmController:
         return cmd
 
     def hold(self, now: float, q: npt.ArrayLike, qd: npt.ArrayLike,
-             lift_travel_m: float = 0.0) -> MitCommand:
+             lift_travel_m: float = 0.0) -> StiffnessCommand:
         """The arm's stop: hold the pose measured when the hold began (gravity + stiffness, zero
         velocity reference). The plan is dropped; a new target restarts from the measured pose."""
         qa, _qda = self._measure(now, q, qd)

@@ -4,7 +4,7 @@ The PiPER drive computes, per joint and at its own rate,
 
     tau = kp (p_ref - q) + kd (v_ref - qd) + t_ff
 
-from the fields of an MIT command (PROTOCOLS.md, 0x15A-0x15F). So the law is sent as p_ref = q_ref,
+from the fields of an MIT command (docs/protocols.md, 0x15A-F). So the law is sent as p_ref = q_ref,
 v_ref = qd_ref, kp = Kp, kd = Kd and t_ff = g(q): the drive closes the spring-damper on its own
 measurement and the host supplies gravity.
 
@@ -35,13 +35,15 @@ import numpy as np
 import numpy.typing as npt
 
 from yor_host.config import ceilings
+from yor_host.core.changes import Change
 from yor_host.core.errors import RefusedError
+from yor_host.hal.piper_frames import MitCommand
 
 FloatArray = npt.NDArray[np.float64]
 
 N_JOINTS: Final[int] = ceilings.PIPER_JOINT_COUNT
 
-# PROTOCOLS.md, PiPER MIT command fields: kp 12 bit over 0..500, kd 12 bit over -5..5. A negative
+# docs/protocols.md, PiPER MIT fields: kp 12 bit over 0..500, kd 12 bit over -5..5. A negative
 # kd would be an active (energy-injecting) damper, so gains are held to 0..5 here.
 MIT_KP_MAX: Final[float] = 500.0  # [N*m/rad]
 MIT_KD_MAX: Final[float] = 5.0  # [N*m*s/rad]
@@ -125,20 +127,16 @@ class FeedForwardSaturation:
 
 
 @dataclass(frozen=True)
-class MitCommand:
-    """One arm's MIT command, shape (6,) each: what goes to the drive, fields in SI units.
+class StiffnessCommand(MitCommand):
+    """The stiffness law's output: the PiPER's `MitCommand` (what goes to the drive) and how the
+    law made it. Shape (6,) each, SI units.
 
-    q_ref [rad] (includes any saturation shift), qd_ref [rad/s], kp [N*m/rad], kd [N*m*s/rad],
-    tau_ff [N*m] (|tau_ff| <= tau_ff_max). `q_des` [rad] is the law's reference before the shift
-    (what a supervisor checks against the joint limits); `gravity` [N*m] the g(q) it carries.
-    `saturation` lists the joints whose feed-forward was saturated.
+    The MIT fields: q_ref [rad] (includes any saturation shift), qd_ref [rad/s], kp [N*m/rad],
+    kd [N*m*s/rad], tau_ff [N*m] (|tau_ff| <= tau_ff_max). `q_des` [rad] is the law's reference
+    before the shift (what a supervisor checks against the joint limits); `gravity` [N*m] the
+    g(q) it carries. `saturation` lists the joints whose feed-forward was saturated.
     """
 
-    q_ref: FloatArray
-    qd_ref: FloatArray
-    kp: FloatArray
-    kd: FloatArray
-    tau_ff: FloatArray
     q_des: FloatArray
     gravity: FloatArray
     saturation: list[FeedForwardSaturation] = field(default_factory=list)
@@ -146,6 +144,13 @@ class MitCommand:
     def drive_torque(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> FloatArray:
         """The torque [N*m] the drive produces at measured (q, qd) for this command."""
         return drive_torque(self, q, qd)
+
+    def changes(self) -> list[Change]:
+        """The feed-forward saturations as change records (what the supervisor reports)."""
+        return [Change(f"tau_ff[{x.joint}]", x.requested, x.sent,
+                       f"PiPER MIT feed-forward field +-8 N*m (reference shifted "
+                       f"{x.ref_shift_rad:.4f} rad, unmet {x.unmet_nm:.3f} N*m)")
+                for x in self.saturation]
 
 
 def drive_torque(cmd: MitCommand, q: npt.ArrayLike, qd: npt.ArrayLike) -> FloatArray:
@@ -166,7 +171,7 @@ def stiffness_command(
     tau_ff_max: float = ceilings.PIPER_MIT_TORQUE_FF_MAX_NM,
     *,
     ref_shift_max_rad: float = REF_SHIFT_MAX_RAD,
-) -> MitCommand:
+) -> StiffnessCommand:
     """The MIT command for tau = g(q) + Kp (q_ref - q) + Kd (qd_ref - qd), shapes (6,).
 
     q [rad], qd [rad/s]: measured; q_ref, qd_ref: the reference (trajectory); gravity: g(q) [N*m]
@@ -214,7 +219,7 @@ def stiffness_command(
                 unmet = 0.0  # rounding of rem / kp * kp, not a bound
             saturation.append(FeedForwardSaturation(jj, gj, sent, shift, unmet))
     block.flags.writeable = False
-    return MitCommand(
+    return StiffnessCommand(
         q_ref=block[5],
         qd_ref=block[3],
         kp=gains.kp,
@@ -233,7 +238,7 @@ def hold_command(
     tau_ff_max: float = ceilings.PIPER_MIT_TORQUE_FF_MAX_NM,
     *,
     ref_shift_max_rad: float = REF_SHIFT_MAX_RAD,
-) -> MitCommand:
+) -> StiffnessCommand:
     """The arm's stop: hold q_now [rad] with gravity [N*m] + stiffness, zero velocity reference.
 
     Never zero torque: the drive keeps the spring around q_now and the feed-forward keeps gravity

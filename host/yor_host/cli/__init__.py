@@ -5,6 +5,8 @@ The robot's commands are this package's modules (``lift``, ``swerve``, ``arms``,
 group: each entry point names a ``register(subparsers)`` that adds its sub-commands (the simulator,
 ``yor-sim``, adds ``yor sim``, ``yor demo …``, ``yor map`` and ``yor faults`` this way). A plug-in
 that fails to load is reported on stderr with its name and the error; the other commands still work.
+A command sets ``func(args) -> exit status`` with ``set_defaults`` (and optionally
+``check_args(parser, args)``, checks across its options that end in a usage error).
 
 Every ``--json`` prints exactly one JSON object on stdout; progress and logs go to stderr. The exit
 status is non-zero whenever the command did not do what was asked: 1 for a failure (any
@@ -71,9 +73,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         stream=sys.stderr, format="%(levelname)s %(name)s: %(message)s")
-    check = getattr(args, "check", None)  # a command's checks across its options
-    if check is not None:
-        check(parser, args)
+    check_args = getattr(args, "check_args", None)  # a command's checks across its options
+    if check_args is not None:
+        check_args(parser, args)  # reports a usage error through the top-level parser
     try:
         rc: int = args.func(args)
         return rc

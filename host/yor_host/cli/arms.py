@@ -10,9 +10,11 @@ from yor_host.cli.common import (
     Subparsers,
     add_common,
     emit,
+    fail,
     load_robot,
     progress,
 )
+from yor_host.core.errors import YorError
 
 
 def cmd_arms(args: argparse.Namespace) -> int:
@@ -24,9 +26,15 @@ def cmd_arms(args: argparse.Namespace) -> int:
     urls = {"left": args.left_bus or robot.arms.left_bus,
             "right": args.right_bus or robot.arms.right_bus}
     buses = {}
-    try:  # a bad URL or a bus that does not open: main reports it, the buses opened are closed
+    try:
         for side in sides:
             buses[side] = open_bus(urls[side])
+    except YorError as e:  # a bad URL (a ConfigError, yet exit 1) or a bus that does not open
+        for b in buses.values():
+            b.shutdown()
+        fail(args, str(e), action=args.action)
+        return EXIT_FAIL
+    try:
         outcomes = park_arms(robot.arms, buses, timeout_s=args.timeout,
                              lift_travel_m=args.lift_travel, say=progress(not args.json))
     finally:

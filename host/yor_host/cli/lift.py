@@ -121,9 +121,9 @@ def register(sub: Subparsers) -> None:
     add_common(lift)
     lift.add_argument("--port", help="serial port (default: lift.port in robot.toml)")
     lift.add_argument("--to", type=float, metavar="METRES", help="target shoulder height (move)")
-    lift.set_defaults(func=cmd_lift, check=_check)
+    lift.set_defaults(func=cmd_lift, check_args=_check_args)
 
 
-def _check(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+def _check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     if args.action == "move" and args.to is None:
         parser.error("lift move needs --to METRES")

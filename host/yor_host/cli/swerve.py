@@ -4,7 +4,16 @@ from __future__ import annotations
 
 import argparse
 
-from yor_host.cli.common import EXIT_FAIL, EXIT_OK, Subparsers, add_common, emit, load_robot
+from yor_host.cli.common import (
+    EXIT_FAIL,
+    EXIT_OK,
+    Subparsers,
+    add_common,
+    emit,
+    fail,
+    load_robot,
+)
+from yor_host.core.errors import YorError
 
 
 def cmd_swerve(args: argparse.Namespace) -> int:
@@ -15,7 +24,11 @@ def cmd_swerve(args: argparse.Namespace) -> int:
     robot = load_robot(args)
     url = args.bus or robot.base.bus
     swerve_cfg = load_swerve_config(args.controllers)
-    bus = open_bus(url)  # a bad URL or a bus that does not open: main reports it
+    try:
+        bus = open_bus(url)
+    except YorError as e:  # a bad URL (a ConfigError, yet exit 1) or a bus that does not open
+        fail(args, str(e), action=args.action)
+        return EXIT_FAIL
     try:
         if args.action == "verify":
             report = swerve_tools.verify(bus, swerve_cfg, timeout_s=args.timeout)

@@ -31,13 +31,13 @@ LIFT_LINK_TIMEOUT_MAX_S: Final[float] = 0.300
 BASE_HW_TRANSLATION_MAX_MPS: Final[float] = 1.5
 
 # Paper, Sec. "Mobile Base": "we impose a software-defined velocity limit of 0.25 m/s" for
-# teleoperation and autonomous policy execution (SPEC.md: teleoperation and policies). Applied as a
+# teleoperation and autonomous policy execution (here: teleop and policies). Applied as a
 # vector norm over (vx, vy), never per axis.
 BASE_TRANSLATION_MAX_MPS: Final[float] = 0.25
 
 # Paper, appendix table "Base Controller Params": "Velocity max 0.35 m/s", "Omega max 1.0 rad/s"
 # (the navigator's Pure Pursuit / PID tracker). Note the paper's 0.25 m/s sentence also names
-# autonomous execution; SPEC.md assigns 0.35 m/s to the navigator only.
+# autonomous execution; this project assigns 0.35 m/s to the navigator only.
 NAV_TRANSLATION_MAX_MPS: Final[float] = 0.35
 NAV_YAW_RATE_MAX_RADPS: Final[float] = 1.0
 
@@ -54,7 +54,7 @@ BASE_YAW_ACCEL_MAX_RADPS2: Final[float] = 3.0
 
 _DEG: Final[float] = math.pi / 180.0
 
-# Joint position limits J1..J6 as two sources give them (PROTOCOLS.md):
+# Joint position limits J1..J6 as two sources give them:
 # piper-sdk joint limits in degrees: J1 +-150, J2 0..180, J3 -170..0, J4 +-100, J5 +-70, J6 +-120.
 _PIPER_SDK_JOINT_MIN_RAD: Final[tuple[float, ...]] = tuple(
     d * _DEG for d in (-150.0, 0.0, -170.0, -100.0, -70.0, -120.0)
@@ -62,12 +62,12 @@ _PIPER_SDK_JOINT_MIN_RAD: Final[tuple[float, ...]] = tuple(
 _PIPER_SDK_JOINT_MAX_RAD: Final[tuple[float, ...]] = tuple(
     d * _DEG for d in (150.0, 180.0, 0.0, 100.0, 70.0, 120.0)
 )
-# MuJoCo model (shared/models/agilex_piper/piper_inertial.xml, from MuJoCo Menagerie), joint
+# MuJoCo model (MuJoCo Menagerie's agilex_piper/piper.xml), joint
 # `range` attributes in rad, copied as written there.
 _PIPER_MODEL_JOINT_MIN_RAD: Final[tuple[float, ...]] = (-2.618, 0.0, -2.697, -1.832, -1.22, -3.14)
 _PIPER_MODEL_JOINT_MAX_RAD: Final[tuple[float, ...]] = (2.618, 3.14, 0.0, 1.832, 1.22, 3.14)
 
-# PROTOCOLS.md: "Where sources disagree, use the tighter range" - per bound, so each limit is the
+# Where sources disagree the tighter range is used (docs/safety.md), per bound, so each limit is the
 # tighter of the two: J1 SDK (150 deg = 2.61799 < 2.618), J2 model upper (3.14 < pi),
 # J3 model lower (-2.697 = -154.53 deg), J4 SDK (+-100 deg), J5 model (1.22 < 70 deg = 1.22173),
 # J6 SDK (+-120 deg).
@@ -82,7 +82,7 @@ PIPER_JOINT_COUNT: Final[int] = 6
 # [unconfirmed] Project choices, no primary source found (neither the SDK nor the model gives
 # joint velocity, acceleration or jerk limits): per-joint ceilings for every arm command, far
 # below the MIT velocity field's +-45 rad/s range, gentle enough that the arm's known freeze
-# under high acceleration (PROTOCOLS.md, "known field pain") is not provoked.
+# under high acceleration (a known field problem of the PiPER) is not provoked.
 PIPER_JOINT_VEL_MAX_RADPS: Final[float] = 3.0
 PIPER_JOINT_ACC_MAX_RADPS2: Final[float] = 10.0
 PIPER_JOINT_JERK_MAX_RADPS3: Final[float] = 100.0
@@ -115,7 +115,7 @@ def tighten(
 ) -> float:
     """The operating cap: `configured` if it is at or below `ceiling`, else LimitConfigError.
 
-    Configuration can only tighten (ARCHITECTURE.md principle 7); None means "use the ceiling".
+    Configuration can only tighten (docs/architecture.md principle 7); None means "use the ceiling".
     `name` is the configuration key ("base.v_max_mps"); `ceiling_name` the constant it is held to.
     """
     if configured is None:

@@ -19,6 +19,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Final
 
+from yor_host.core.errors import ProtocolError
+
 CRC15_POLY: Final[int] = 0x4599  # x^15 + x^14 + x^10 + x^8 + x^7 + x^4 + x^3 + 1
 TAIL_BITS: Final[int] = 1 + 1 + 1 + 7 + 3  # CRC delim, ACK slot, ACK delim, EOF, IFS
 DEFAULT_BITRATE_BPS: Final[int] = 1_000_000
@@ -26,8 +28,9 @@ _STD_OVERHEAD: Final[int] = 34  # SOF 1 + ID 11 + RTR + IDE + r0 + DLC 4 + CRC 1
 _EXT_OVERHEAD: Final[int] = 54  # SOF 1 + ID 11 + SRR + IDE + ID 18 + RTR + r1 + r0 + DLC 4 + CRC 15
 
 
-class CanLoadError(ValueError):
-    """An impossible frame (ID too wide, more than 8 bytes) or schedule entry."""
+class CanLoadError(ProtocolError):
+    """An impossible frame (ID too wide, more than 8 bytes) or schedule entry: a frame classic
+    CAN cannot carry, or a rate or bitrate no bus has."""
 
 
 def crc15(bits: Sequence[int]) -> int:

@@ -16,7 +16,7 @@ Every transaction is bounded by the SDK's packet timeout (about 34 ms plus the b
 the wire) and retried ``retries`` times; corrupt replies and timeouts are counted in ``stats``.
 The driver never sleeps except in ``reboot()``, which waits (bounded) for the servo to come back.
 The control table addresses here are the only definition in the project; the emulator
-(``hil_sim.dynamixel_emulator``) uses them too.
+(``hil_sim.dynamixel``) uses them too.
 """
 
 from __future__ import annotations
@@ -270,6 +270,12 @@ def latency_timer_ms(port: str) -> int | None:
         return None
 
 
+def _no_value(reply: tuple[int, int]) -> tuple[None, int, int]:
+    """``(None, result, error)`` for an SDK call that answers only ``(result, error)``."""
+    result, error = reply
+    return None, result, error
+
+
 # -- driver -----------------------------------------------------------------------------------
 class GripperDriver:
     """One gripper servo on its own port (``/dev/ttyUSB0``, ``/dev/serial/by-id/...``, a pty).
@@ -462,8 +468,8 @@ class GripperDriver:
             raise GripperError(f"{self._who}: {what} = {value} would put FF FF FD on the wire "
                                "unstuffed (dynamixel_sdk defect); refused")
         self._txrx(f"write of {what} (addr {address}) = {value}",
-                   lambda: (None, *self._ph.writeTxRx(self._port, self.dxl_id, address, size,
-                                                      data)))
+                   lambda: _no_value(self._ph.writeTxRx(self._port, self.dxl_id, address, size,
+                                                        data)))
 
     def ping(self) -> DynamixelModel:
         """Ping; look the model number up; refuse models that cannot do current-based position."""
@@ -643,7 +649,7 @@ class GripperDriver:
                     self._read(ADDR_HARDWARE_ERROR, 1, "hardware error status")[0])
             except GripperRefusedError:
                 before = ()
-            self._txrx("reboot", lambda: (None, *self._ph.reboot(self._port, self.dxl_id)),
+            self._txrx("reboot", lambda: _no_value(self._ph.reboot(self._port, self.dxl_id)),
                        check_error=False)
             self.stats.reboots += 1
             deadline = self._clock() + self.reboot_timeout_s

@@ -17,11 +17,14 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from yor_lift_fw import app as fwapp
 from yor_lift_fw import control as fwcontrol
 from yor_lift_fw import params as fwparams
 from yor_lift_fw import protocol
 
 from yor_host.config import LiftConfig
+from yor_host.core.clock import Clock
+from yor_host.core.errors import DeviceError
 
 log = logging.getLogger(__name__)
 
@@ -30,7 +33,7 @@ HELLO_RESEND_S = 0.25
 DUTY_FULL = fwcontrol.DUTY_FULL
 
 
-class LiftError(RuntimeError):
+class LiftError(DeviceError):
     """A lift command could not be carried out; the message says why and what to do."""
 
 
@@ -338,14 +341,16 @@ class LiftDriver:
         self.telemetry = LiftTelemetry(
             stamp_s=now_s,
             state=fwcontrol.STATE_NAMES[state] if state < len(fwcontrol.STATE_NAMES) else "?",
-            homed=bool(flags & 0x01), estop_input=bool(flags & 0x02), link_ok=bool(flags & 0x04),
-            params_set=bool(flags & 0x08), at_target=bool(flags & 0x10),
+            homed=bool(flags & fwapp.FLAG_HOMED), estop_input=bool(flags & fwapp.FLAG_ESTOP_IN),
+            link_ok=bool(flags & fwapp.FLAG_LINK_OK),
+            params_set=bool(flags & fwapp.FLAG_PARAMS_SET),
+            at_target=bool(flags & fwapp.FLAG_AT_TARGET),
             faults=fault_names(faults), travel_m=travel,
             height_m=self.cfg.travel_to_height_m(travel), velocity_mps=vel_um_s / 1e6,
             target_height_m=self.cfg.travel_to_height_m(target_um / 1e6),
             duty=duty / DUTY_FULL, param_hash=phash, boot_id=boot_id, uptime_s=up_ms / 1000.0,
             rx_bad_frames=bad)
-        if self._session.ready and not flags & 0x04:
+        if self._session.ready and not flags & fwapp.FLAG_LINK_OK:
             self._note("board reports its link down (host silence or reset): handshaking again")
             self._session = _Session()
         elif self._session.ready and phash != self.expected_hash:
@@ -390,14 +395,6 @@ class LiftDriver:
 
 def result_text(result: int, detail: int = 0) -> str:
     return str(protocol.RESULT_NAMES.get(result, f"result {result}"))
-
-
-class Clock(Protocol):
-    """Time for the blocking helpers: real time on the robot, the simulator in lock-step."""
-
-    def now(self) -> float: ...
-
-    def sleep(self, dt_s: float) -> None: ...
 
 
 class LiftClient:

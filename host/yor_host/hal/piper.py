@@ -7,7 +7,7 @@ per-motor speed and current (0x251..6), per-motor voltage, temperatures and stat
 enabled bit (0x261..6), the arm status code and error bits (0x2A1), the gripper (0x2A8). Every
 frame is stamped with the ``now`` of the ``service`` call that read it; ``age(now, group)`` is the
 age of the *oldest* frame of a group (a group is as fresh as its stalest member), and
-``is_stale(now, timeout)`` is what the supervisor watches (SAFETY.md: data age, not exceptions).
+``is_stale(now, timeout)`` is what the supervisor watches (docs/safety.md: age, not exceptions).
 
 Commands are single frame sends with a bounded send timeout (failures are counted, not raised):
 ``enable``/``disable``, ``set_mode_mit``/``set_mode_joint``, ``send_mit`` (six frames, one per
@@ -15,7 +15,7 @@ joint), ``send_joint_targets``, ``send_gripper``, ``emergency_stop``/``resume``.
 :mod:`yor_host.hal.piper_frames` (shared with the emulated arm): values are clamped to their
 fields before encoding and every clamp is returned; NaN/inf are refused before anything is sent.
 
-Safety notes (shared/PROTOCOLS.md):
+Safety notes (docs/safety.md, docs/protocols.md):
 
 * **Disabling drops the arm.** A disabled (or e-stopped) PiPER falls under gravity, damped. The
   supervisor must only call :meth:`PiperDriver.disable` for an arm parked in a supported pose,

@@ -8,7 +8,7 @@ codec the emulated SPARKs use.
 
 A controller keeps the newest of each status frame as a typed value stamped with the host time
 it arrived (the ``now_s`` of the ``service`` call that read it): ``age_s(now)`` and
-``is_stale(now, timeout_s)`` per status are what a driver watches (SAFETY.md: watch data age
+``is_stale(now, timeout_s)`` per status are what a driver watches (docs/safety.md: watch data age
 rather than wait for exceptions). Requests (parameter write, read, persist, firmware version,
 motor interface) only send; their replies are stored with a receive sequence number, and
 ``SparkClient`` adds bounded waits over a ``Clock`` (real time, or the simulator in lock-step).
@@ -20,7 +20,7 @@ Enable: the Secondary Heartbeat (``0x02052C80``, a bitfield of enabled device nu
 RTR requests (GET_FIRMWARE_VERSION, GET_MOTOR_INTERFACE, READ_PARAMETER_n_AND_m) are
 ``can.Message(is_remote_frame=True, dlc=8)`` (the frame's length); python-can's socketcand client
 turns that into ``< send ID 8 >`` with no data bytes, which the project's socketcand server
-treats as a remote request (hil_sim/socketcand.py).
+treats as a remote request (``hil_sim.socketcand``, in ``sim/hil_sim/socketcand.py``).
 """
 
 from __future__ import annotations
@@ -37,7 +37,6 @@ from yor_host.core.clock import Clock
 from yor_host.core.errors import DeviceError
 from yor_host.hal import spark_frames as sf
 from yor_host.hal.canbus import BusCounters, drain, send_counted
-from yor_host.hal.spark_frames import ParamResult, result_name
 
 STATUS_FRAME_NAMES: Final[tuple[str, ...]] = tuple(f"STATUS_{n}" for n in range(8))
 REV_BASE_MASK: Final[int] = 0xFFFF0000  # device type | manufacturer of the 29-bit ID
@@ -57,6 +56,24 @@ FF_LIMIT: Final[float] = 32767 * _FF_SCALE  # the int16 field's range (about +-3
 
 class SparkError(DeviceError):
     """A SPARK request failed or timed out; the message names the device and what to do."""
+
+
+class ParamResult(enum.IntEnum):
+    """PARAMETER_WRITE_RESPONSE.RESULT_CODE (spec: 0 success ... 5 not implemented)."""
+
+    SUCCESS = 0
+    INVALID_ID = 1
+    MISMATCHED_TYPE = 2
+    ACCESS_MODE = 3
+    INVALID = 4
+    NOT_IMPLEMENTED = 5
+
+
+def result_name(code: int) -> str:
+    try:
+        return ParamResult(code).name
+    except ValueError:
+        return f"result code {code}"
 
 
 class FeedforwardUnits(enum.IntEnum):

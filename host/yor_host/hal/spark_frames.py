@@ -3,7 +3,7 @@
 Frames come from REV's published ``spark-frames-2.0.0-dev.11.json`` (in ``firmware/swerve_can/``,
 see its README); the parameter table lives in :mod:`yor_host.hal.spark_params` and is re-exported
 here. The host driver and the emulated SPARKs both encode and decode through this
-module, so they can never disagree about a bit (ARCHITECTURE.md principle 4).
+module, so they can never disagree about a bit (docs/architecture.md, principle 4).
 
 Conventions: frame and signal names are the spec's keys (``"STATUS_0"``, ``"APPLIED_OUTPUT"``).
 Values given to :meth:`SparkFrames.encode` and returned by :meth:`SparkFrames.decode` are
@@ -30,6 +30,7 @@ from typing import Any, Final
 
 import can
 
+from yor_host.core.errors import ProtocolError
 from yor_host.hal.spark_params import (  # re-exported: one import for frames and parameters
     FRAMES_SPEC_FILE,
     PARAMETER_ENUMS,
@@ -42,6 +43,7 @@ from yor_host.hal.spark_params import (  # re-exported: one import for frames an
     pack_parameter_value,
     parameter,
     unpack_parameter_value,
+    wire_scalar,
 )
 
 DEVICE_ID_MIN: Final[int] = 1
@@ -53,10 +55,11 @@ HEARTBEAT_FRAME: Final[str] = "SECONDARY_HEARTBEAT"
 ROBORIO_HEARTBEAT_ID: Final[int] = 0x01011840
 # Frames addressed to the whole bus rather than one device: their arbitration ID carries device
 # number 0. The spec's ``broadcast`` flag marks some; the Secondary Heartbeat addresses devices
-# through its payload bitfield and is sent as 0x02052C80 (PROTOCOLS.md), so it is one too.
+# through its payload bitfield and is sent as 0x02052C80 (docs/protocols.md), so it is one too.
 _UNADDRESSED_EXTRA: Final[frozenset[str]] = frozenset({HEARTBEAT_FRAME})
 
-class FrameError(ValueError):
+
+class FrameError(ProtocolError):
     """A SPARK frame problem: unknown frame or signal, wrong device number or payload length."""
 
 
@@ -149,14 +152,9 @@ class SignalDef:
     def to_raw(self, value: object) -> int:
         """The field's bits (unsigned, ``length_bits`` wide) for a decoded value; validated."""
         where = self._where()
-        if isinstance(value, enum.Enum):
-            value = value.value
+        value = wire_scalar(value, self.type is SignalType.BOOL, where, FrameValueError)
         if self.type is SignalType.BOOL:
-            if value not in (0, 1) or isinstance(value, float):
-                raise FrameValueError(f"{where}: {value!r} is not a boolean")
-            return int(bool(value))
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise FrameValueError(f"{where}: {value!r} is not a number")
+            return int(value)
         if isinstance(value, float) and not math.isfinite(value):
             raise FrameValueError(f"{where}: {value!r} refused (NaN/inf cannot be sent)")
         tol = abs(self.scale) / 2.0 if self.type is not SignalType.FLOAT else 0.0
@@ -464,7 +462,8 @@ class SparkFrames:
 
 
 def enabled_bitfield(device_ids: Iterable[int]) -> int:
-    """Secondary Heartbeat payload: bit N set for device N [unconfirmed mapping, PROTOCOLS.md]."""
+    """Secondary Heartbeat payload: bit N set for device N [unconfirmed mapping,
+    docs/protocols.md]."""
     field = 0
     for device in device_ids:
         if not DEVICE_ID_MIN <= device <= DEVICE_ID_MAX:
@@ -486,8 +485,8 @@ request = FRAMES.request
 __all__ = [
     "DEVICE_ID_MAX", "DEVICE_ID_MIN", "FRAMES", "FRAMES_SPEC_FILE", "HEARTBEAT_FRAME",
     "PARAMETERS", "PARAMETER_ENUMS", "ROBORIO_HEARTBEAT_ID", "FrameDef", "FrameError",
-    "FrameValueError", "ParamType", "ParameterDef", "ParameterValueError", "SignalDef",
-    "SignalType", "SparkFrames", "arbitration_id", "data_dir", "decode", "enabled_bitfield",
-    "encode", "enum_value", "frame", "identify", "message", "pack_parameter_value", "parameter",
-    "request", "unpack_parameter_value",
+    "FrameValueError", "ParamType", "ParameterDef", "ParameterValueError",
+    "SignalDef", "SignalType", "SparkFrames", "arbitration_id", "data_dir", "decode",
+    "enabled_bitfield", "encode", "enum_value", "frame", "identify", "message",
+    "pack_parameter_value", "parameter", "request", "unpack_parameter_value",
 ]

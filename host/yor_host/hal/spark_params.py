@@ -9,7 +9,6 @@ float32 bits, INT32 as two's complement, BOOL as 0/1.
 from __future__ import annotations
 
 import enum
-import importlib.util
 import json
 import math
 import re
@@ -20,31 +19,22 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Final
 
+from yor_host.core.errors import ProtocolError
+from yor_host.core.resources import package_path
+
 FRAMES_SPEC_FILE: Final[str] = "spark-frames-2.0.0-dev.11.json"
 PARAMETERS_FILE: Final[str] = "spark-parameters-v0.1.2.json"  # generated from the .md below
 PARAMETERS_MARKDOWN_FILE: Final[str] = "SparkParameters-v0.1.2.md"
 
-_PKG_DIR = Path(__file__).resolve().parent
-_CHECKOUT_DATA = _PKG_DIR.parents[2] / "firmware" / "swerve_can"
 
-
-class ParameterValueError(ValueError):
+class ParameterValueError(ProtocolError):
     """An unknown parameter, or a value that cannot be packed into the parameter's type."""
 
 
 def data_dir() -> Path:
-    """``firmware/swerve_can/``: the source checkout's, else the installed ``yor_firmware`` data."""
-    if (_CHECKOUT_DATA / FRAMES_SPEC_FILE).is_file():
-        return _CHECKOUT_DATA
-    spec = importlib.util.find_spec("yor_firmware")
-    if spec is not None and spec.submodule_search_locations:
-        for location in spec.submodule_search_locations:
-            candidate = Path(location) / "swerve_can"
-            if (candidate / FRAMES_SPEC_FILE).is_file():
-                return candidate
-    raise FileNotFoundError(
-        f"{FRAMES_SPEC_FILE} not found in {_CHECKOUT_DATA} nor in the yor_firmware package"
-    )
+    """``swerve_can/`` of the installed ``yor_firmware`` package (REV's specs, the parameter
+    table, the base's SPARK settings); ResourceNotFoundError if it is not there."""
+    return package_path("yor_firmware", "swerve_can")
 
 
 class ParamType(enum.IntEnum):
@@ -182,18 +172,29 @@ def enum_value(enum_name: str, member: str) -> int:
         ) from None
 
 
+def wire_scalar(value: object, boolean: bool, where: str,
+                error: type[ValueError]) -> int | float:
+    """A value as a wire field takes it (an enum member stands for its value): for a
+    ``boolean`` field 0 or 1 (not a float), else an int or float (not a bool); ``error`` naming
+    ``where`` otherwise. Shared by SPARK signals and parameters."""
+    if isinstance(value, enum.Enum):
+        value = value.value
+    if boolean:
+        if value not in (0, 1) or isinstance(value, float):
+            raise error(f"{where}: {value!r} is not a boolean")
+        return int(bool(value))
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise error(f"{where}: {value!r} is not a number")
+    return value
+
+
 def pack_parameter_value(param_id: int, value: object) -> int:
     """The u32 on the wire for a typed value (floats as IEEE-754 bits, INT32 two's complement)."""
     p = parameter(param_id)
     where = f"parameter {p.id} ({p.name}, {p.type.name})"
-    if isinstance(value, enum.Enum):
-        value = value.value
+    value = wire_scalar(value, p.type is ParamType.BOOL, where, ParameterValueError)
     if p.type is ParamType.BOOL:
-        if value not in (0, 1) or isinstance(value, float):
-            raise ParameterValueError(f"{where}: {value!r} is not a boolean")
-        return int(bool(value))
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ParameterValueError(f"{where}: {value!r} is not a number")
+        return int(value)
     if p.type is ParamType.FLOAT32:
         if not math.isfinite(value):
             raise ParameterValueError(f"{where}: {value!r} refused (NaN/inf)")

@@ -29,6 +29,7 @@ from typing import Final
 import can
 
 from yor_host.commands import Feedback
+from yor_host.core.errors import DeviceError
 from yor_host.hal.spark import SparkBus, SparkController, heartbeat_message
 from yor_host.hal.swerve_config import FEEDBACK_STATUS, Role, SwerveConfig
 from yor_host.kinematics.se2 import wrap_angle
@@ -52,7 +53,7 @@ MOVING_DRIVE_MPS: Final[float] = 0.01
 MOVING_AZIMUTH_RADPS: Final[float] = 0.05
 
 
-class SwerveError(RuntimeError):
+class SwerveError(DeviceError):
     """The swerve driver cannot do what was asked; the message names the module."""
 
 

@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import enum
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
+from yor_host.config.schema import read_toml
+from yor_host.core import resources
 from yor_host.core.errors import ConfigError
 from yor_host.hal import canload
 from yor_host.hal import spark_frames as sf
@@ -505,24 +506,19 @@ def _build(raw: Mapping[str, Any], source: str) -> SwerveConfig:
 
 
 def default_swerve_config_path() -> Path:
-    return sf.data_dir() / BASE_CONFIG_FILE
+    """base.toml in the robot's configuration directory if there is one, else the shipped copy
+    (``yor_firmware/swerve_can/base.toml``)."""
+    return resources.config_file(BASE_CONFIG_FILE, package="yor_firmware",
+                                 relpath=f"swerve_can/{BASE_CONFIG_FILE}")
 
 
 def load_swerve_config_text(text: str, source: str = "<text>") -> SwerveConfig:
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError([("", f"invalid TOML: {exc}")], source) from exc
-    return _build(raw, source)
+    return _build(read_toml(text, source=source), source)
 
 
 def load_swerve_config(path: str | Path | None = None) -> SwerveConfig:
     file = Path(path) if path is not None else default_swerve_config_path()
-    try:
-        text = file.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError([("", f"cannot read {file}: {exc.strerror or exc}")], str(file)) from exc
-    return load_swerve_config_text(text, str(file))
+    return _build(read_toml(path=file), str(file))
 
 
 def expected_parameters(

@@ -31,9 +31,9 @@ from typing import Any, Final
 
 import can
 
-from yor_host.core.clock import RealClock
+from yor_host.core.clock import Clock, RealClock
 from yor_host.hal import spark_frames as sf
-from yor_host.hal.spark import Clock, SparkBus, SparkController, read_pair_frame
+from yor_host.hal.spark import SparkBus, SparkController, read_pair_frame
 from yor_host.hal.swerve_config import FEEDBACK_STATUS, Role, SwerveConfig
 
 PRODUCT_ID_PARAM: Final[int] = sf.parameter("Product Id").id

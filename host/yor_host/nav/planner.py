@@ -1,10 +1,10 @@
 """Weighted A* on the 2D cost map, path checks on every cost-map update, event-driven replanning.
 
-The search itself is pyastar2d's compiled A* (C++; a pure-Python A* is ~100x slower, see
-bench/bench_planner.py). This module only maps the cost map onto the weights pyastar2d expects,
-converts the result to metres, checks a path against a fresh cost map, and decides *when* to plan
-again: whenever the current path is blocked or the goal changes -- never on a fixed timer (the
-paper: "plan again if new obstacles block the current path").
+The search itself is pyastar2d's compiled A* (C++; a pure-Python A* is ~15-20x slower on a
+400x400 grid, see bench/bench_planner.py). This module only maps the cost map onto the weights
+pyastar2d expects, converts the result to metres, checks a path against a fresh cost map, and
+decides *when* to plan again: whenever the current path is blocked or the goal changes -- never
+on a fixed timer (the paper: "plan again if new obstacles block the current path").
 
 Cost-map convention (shared with the mapping side): a float32 (H, W) array, row ``r`` / column
 ``c``; 0 is free floor, larger is more expensive (the inflation gradient near obstacles); a cell

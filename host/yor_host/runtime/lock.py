@@ -20,6 +20,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Self
 
+from yor_host.core.errors import YorError
+
 LOCK_NAME = "yor-supervise.lock"
 
 
@@ -32,7 +34,7 @@ def default_lock_path() -> Path:
     return Path("/tmp") / f"yor-supervise-{os.getuid()}.lock"
 
 
-class LockHeldError(RuntimeError):
+class LockHeldError(YorError, RuntimeError):
     """Another process holds the lock; ``pid`` is the PID it wrote (None when unreadable)."""
 
     def __init__(self, path: Path, pid: int | None) -> None:

@@ -33,12 +33,12 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from yor_host.arm.stiffness import MitCommand
 from yor_host.commands import ARM_HOLD, ARM_PARK, ArmCommand, Feedback, Source
 from yor_host.config.arms import JointLimits
 from yor_host.core.changes import Change
 from yor_host.core.errors import CommandError, RefusedError, UnreachableError
 from yor_host.hal.piper import GROUPS, PiperDriver
+from yor_host.hal.piper_frames import MitCommand
 from yor_host.safety import park as pk
 from yor_host.safety.supervisor import State, Supervisor, SupervisorError
 
@@ -72,6 +72,10 @@ class ArmControl(Protocol):
 
     def step(self, now_s: float, q: npt.ArrayLike, qd: npt.ArrayLike,
              lift_travel_m: float) -> MitCommand: ...
+
+    def last_changes(self) -> list[Change]:
+        """What the control law changed in the command it last returned (saturations)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -295,10 +299,7 @@ class ArmSubsystem:
                     return mit, changes
                 self._active = command
             mit = self.controller.step(now_s, q, qd, self.lift_travel_m())
-        for s in mit.saturation:
-            changes.append(Change(f"tau_ff[{s.joint}]", s.requested, s.sent,
-                                  f"PiPER MIT feed-forward field +-8 N*m (reference shifted "
-                                  f"{s.ref_shift_rad:.4f} rad, unmet {s.unmet_nm:.3f} N*m)"))
+        changes.extend(self.controller.last_changes())
         return mit, changes
 
     def send(self, command: MitCommand | ArmDisable | None, now_s: float) -> None:
@@ -310,9 +311,7 @@ class ArmSubsystem:
             self.events.append(f"{now_s:.3f} s: disabled ({command.reason})")
             return
         self.last_mit = command
-        clamps = self.driver.send_mit(now_s, command.q_ref.tolist(), command.qd_ref.tolist(),
-                                      command.kp.tolist(), command.kd.tolist(),
-                                      command.tau_ff.tolist())
+        clamps = self.driver.send_mit_command(now_s, command)
         for c in clamps:
             self.clamps.append(str(c))
         del self.clamps[:-100]

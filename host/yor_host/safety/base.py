@@ -17,7 +17,7 @@ from collections.abc import Callable, Sequence
 from typing import Protocol
 
 from yor_host.commands import Feedback, Source
-from yor_host.config import BaseConfig
+from yor_host.config import BaseConfig, ceilings
 from yor_host.core.changes import Change
 from yor_host.core.errors import CommandError
 from yor_host.kinematics.swerve import ChassisSpeeds
@@ -31,6 +31,8 @@ from yor_host.safety.limits import (
 )
 
 BASE_STOP = ChassisSpeeds()
+# The shoulder height range the translation cap shrinks over (the paper's column).
+LIFT_RANGE_M = (ceilings.LIFT_SHOULDER_HEIGHT_MIN_M, ceilings.LIFT_SHOULDER_HEIGHT_MAX_M)
 
 
 class BaseDriver(Protocol):
@@ -52,7 +54,7 @@ class BaseDriver(Protocol):
 
 
 def translation_cap(cfg: BaseConfig, source: Source, lift_height_m: float | None,
-                    lift_range_m: tuple[float, float] = (0.60, 1.24)) -> Cap:
+                    lift_range_m: tuple[float, float] = LIFT_RANGE_M) -> Cap:
     """The most restrictive translation cap [m/s] for ``source`` with the lift at a height.
 
     The source's profile (teleop/policy ``v_max_mps``, navigator ``nav_v_max_mps``) shrinks
@@ -80,7 +82,7 @@ class BaseSubsystem:
 
     def __init__(self, cfg: BaseConfig, driver: BaseDriver,
                  lift_height_m: Callable[[], float | None] | None = None,
-                 lift_range_m: tuple[float, float] = (0.60, 1.24)) -> None:
+                 lift_range_m: tuple[float, float] = LIFT_RANGE_M) -> None:
         self.cfg = cfg
         self.driver = driver
         self.devices: tuple[str, ...] = tuple(driver.devices)

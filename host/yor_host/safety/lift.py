@@ -12,6 +12,8 @@ import math
 from collections import deque
 from collections.abc import Sequence
 
+from yor_lift_fw import control as fwcontrol
+
 from yor_host.commands import LIFT_STOP, Feedback, LiftCommand, Source
 from yor_host.config import LiftConfig, ceilings
 from yor_host.core.changes import Change
@@ -21,6 +23,9 @@ from yor_host.safety.limits import cap_abs, limit_rate
 
 STOP_RESEND_S = 0.0  # while stopping, STOP is re-sent every step until telemetry confirms it
 MOTION_STATES = ("homing", "moving", "velocity")
+# The firmware's own list of the faults it latches (one definition: yor_lift_fw.control).
+LATCHED_FAULT_NAMES = frozenset(name for bit, name in fwcontrol.FAULT_NAMES
+                                if bit & fwcontrol.LATCHED)
 
 
 
@@ -128,13 +133,16 @@ class LiftSubsystem:
         if tel is None or tel.stamp_s == self._seen_stamp:
             return ()
         self._seen_stamp = tel.stamp_s
-        faults = tel.faults
+        # The firmware's latched faults latch the subsystem; the rest (host silent, a watchdog
+        # reset before this boot) clear themselves and are only reported.
+        faults = tuple(f for f in tel.faults if f in LATCHED_FAULT_NAMES)
+        notices = tuple(f for f in tel.faults if f not in LATCHED_FAULT_NAMES)
         if self._link_degraded(now_s, self.driver.rx_bad_frames, tel.rx_bad_frames):
             faults = (*faults, "serial_link_degraded")
         return (Feedback(
             device="lift_pico", arrival_s=tel.stamp_s, device_stamp=tel.uptime_s,
             boot_id=tel.boot_id, estop_input=tel.estop_input, faults=faults,
-            moving=tel.state in MOTION_STATES),)
+            moving=tel.state in MOTION_STATES, notices=notices),)
 
     def _link_degraded(self, now_s: float, host_bad: int, board_bad: int) -> bool:
         """Rejected frames (either end) per second over the last second above the limit.

@@ -1,11 +1,12 @@
 """The arms' supported park: the pose on the park rest, how the arm gets there, and the check
 that must pass before the PiPER may be disabled (a disabled PiPER falls under gravity, damped).
 
-The rest (``hil_sim/models/yor.xml``, bodies ``left_park_rest`` / ``right_park_rest``, a part the
-builder mounts; dimensions there) has three pads parallel to the shoulder-plate wing: under the
-upper arm at the elbow, under the gripper's palm and under the closed jaws' tips. Parallel to the
-wing because the PiPER's J2, J3 and J5 axes lie along the wing on YOR's 45 deg mount: the folded
-arm settles along the wing normal, not straight down (pads level with the floor let it slide off).
+The rest (``yor_host/data/models/yor.xml``, bodies ``left_park_rest`` / ``right_park_rest``, a
+part the builder mounts; dimensions there) has three pads parallel to the shoulder-plate wing:
+under the upper arm at the elbow, under the gripper's palm and under the closed jaws' tips.
+Parallel to the wing because the PiPER's J2, J3 and J5 axes lie along the wing on YOR's 45 deg
+mount: the folded arm settles along the wing normal, not straight down (pads level with the floor
+let it slide off).
 
 Why this pose (:data:`PARK_POSE_LEFT_RAD`, J1 = -90 deg, the arm folded 0.1 rad inside the J2/J3
 stops, wrist straight, jaws closed):

@@ -11,7 +11,8 @@ from collections.abc import Callable
 
 from yor_host.commands import LIFT_STOP, LiftCommand, Source
 from yor_host.config import RobotConfig
-from yor_host.hal.lift import Clock, LiftDriver, LiftError
+from yor_host.core.clock import Clock
+from yor_host.hal.lift import LiftDriver, LiftError
 from yor_host.safety.lift import LiftSubsystem
 from yor_host.safety.supervisor import Output, Supervisor, SupervisorConfig, SupervisorError
 

@@ -5,7 +5,7 @@ with explicit time: ``submit()`` records a command from a source, ``step(now)`` 
 subsystem, what reaches its driver, and returns a report of what was sent and what was changed.
 
 Per subsystem the state is one of DISABLED, ENABLED, FAULT, ESTOPPED; every transition is logged
-with its reason. Outside ENABLED the subsystem gets its stop (SAFETY.md: the lift stops, the base
+with its reason. Outside ENABLED the subsystem gets its stop (docs/safety.md: lift stops, the base
 decelerates, an arm holds its pose) and nothing else. Rules:
 
 - Non-finite or out-of-range input is refused with an error naming the field and the limit, and
@@ -318,14 +318,13 @@ class Supervisor:
             if fb.supply_v < self.config.min_supply_v and s.state is State.ENABLED:
                 self._latch(s, f"brown-out: {fb.device} supply {fb.supply_v:.2f} V below "
                                f"{self.config.min_supply_v:.2f} V", now_s)
-        latched_faults = tuple(f for f in fb.faults if f not in ("link_timeout",
-                                                                  "watchdog_reset"))
+        latched_faults = fb.faults
         # Samples in flight when reset() asked the device to clear may still carry the old
         # faults: give the device one feedback timeout to clear them before latching again.
         in_grace = fb.arrival_s - s.reset_at_s <= 2 * s.sub.feedback_timeout_s
         if latched_faults and not s.latched and s.state is not State.ESTOPPED and not in_grace:
             self._latch(s, f"{fb.device} reports {', '.join(latched_faults)}", now_s)
-        s.device_faults[fb.device] = fb.faults
+        s.device_faults[fb.device] = (*fb.faults, *fb.notices)
         return True
 
     def _latch(self, s: _Sub, reason: str, now_s: float) -> None:

@@ -50,7 +50,7 @@ Behaviour, and where it is an assumption ([unconfirmed]: no primary source found
   accepted and answered with one ``0x2A8`` carrying the commanded width, zero effort and the
   enabled bit for codes ENABLE / ENABLE_CLEAR_ERROR; with ``gripper_feedback=True`` that frame
   is also sent at the status rate.
-* **Feedback** (rates [unconfirmed]; the brief's "realistic rates"): ``0x2A1`` status and
+* **Feedback** (rates [unconfirmed], chosen as realistic): ``0x2A1`` status and
   ``0x2A5..0x2A7`` joint angles every ``status_period_s`` (5 ms, 200 Hz); ``0x251..0x256``
   high-speed (speed, current = torque / ``torque_constant_nm_per_a`` [estimate: 1 N*m/A], position
   in the project's 0.001 rad reading) every ``high_speed_period_s`` (5 ms); ``0x261..0x266``
@@ -127,9 +127,9 @@ class EmulatedPiperStats:
 class EmulatedPiper:
     """One PiPER on ``bus`` moving arm ``arm`` of ``world``; see the module docstring.
 
-    Driven by :class:`hil_sim.piper.bus.EmulatedArms` (``receive_all`` -> per tick ``control`` -> world step ->
-    ``publish``). ``bus`` may be None: the arm then receives and sends nothing (unpowered
-    controller; its motors stay disabled and damped).
+    Driven by :class:`hil_sim.piper.bus.EmulatedArms` (``receive_all`` -> per tick ``control``
+    -> world step -> ``publish``). ``bus`` may be None: the arm then receives and sends nothing
+    (unpowered controller; its motors stay disabled and damped).
     """
 
     def __init__(self, bus: can.BusABC | None, world: ArmWorld, arm: Arm = "left", *,
@@ -249,7 +249,7 @@ class EmulatedPiper:
             self._motion_ctrl_1(cmd)
         elif isinstance(cmd, pf.ModeCommand):
             self._mode(cmd)
-        elif isinstance(cmd, pf.MitCommand):
+        elif isinstance(cmd, pf.MitJointCommand):
             self._mit(cmd)
         elif isinstance(cmd, pf.JointPair):
             self._joint_targets(cmd)
@@ -318,7 +318,7 @@ class EmulatedPiper:
             self.stats.ignored_commands += 1
         return ok
 
-    def _mit(self, cmd: pf.MitCommand) -> None:
+    def _mit(self, cmd: pf.MitJointCommand) -> None:
         if not cmd.checksum_ok:
             self.stats.bad_checksum += 1
             self.stats.last_error = f"{self.arm}: MIT frame of joint {cmd.joint}: bad checksum"

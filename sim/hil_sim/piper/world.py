@@ -1,13 +1,13 @@
 """The MuJoCo world both emulated PiPERs move: the device model and its physics.
 
-:class:`ArmWorld` — one ``MjModel``/``MjData`` of YOR in its scene (:func:`hil_sim.scene.build_scene`:
-the room, the robot's MJCF from the host's package data, the box) shared by both arms, stepped
-at 1 kHz (the scene's 2 ms step is overridden). Arm joints are driven through the model's
-``motor`` actuators (joint torque, N*m; their ``ctrlrange`` is the motor torque limit [estimate,
-from the model]); the lift and the planar base are the model's stiff position servos
-(``set_lift_travel``); external pushes go into ``qfrc_applied`` via ``mj_applyFT``
-(:meth:`ArmWorld.push`). The world knows nothing of CAN: :mod:`hil_sim.piper.arm` reads and
-writes it.
+:class:`ArmWorld` — one ``MjModel``/``MjData`` of YOR in its scene
+(:func:`hil_sim.scene.build_scene`: the room, the robot's MJCF from the host's package data, the
+box) shared by both arms, stepped at 1 kHz (the scene's 2 ms step is overridden). Arm joints are
+driven through the model's ``motor`` actuators (joint torque, N*m; their ``ctrlrange`` is the
+motor torque limit [estimate, from the model]); the lift and the planar base are the model's
+stiff position servos (``set_lift_travel``); external pushes go into ``qfrc_applied`` via
+``mj_applyFT`` (:meth:`ArmWorld.push`). The world knows nothing of CAN:
+:mod:`hil_sim.piper.arm` reads and writes it.
 """
 
 from __future__ import annotations
@@ -86,7 +86,8 @@ class ArmWorld:
     ``robot_model_path``: the robot's MJCF the scene attaches (default the host's, which the host
     side always uses), e.g. a variant without the park rests in a test.
 
-    Not thread-safe by itself: :class:`hil_sim.piper.bus.EmulatedArms` serialises access with its lock.
+    Not thread-safe by itself: :class:`hil_sim.piper.bus.EmulatedArms` serialises access with its
+    lock.
     """
 
     def __init__(self, robot_model_path: str | PathLike[str] | None = None, *,

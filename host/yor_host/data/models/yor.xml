@@ -5,7 +5,7 @@
   Provenance and every modelling choice: README.md beside this file.
   PiPER frames, joint axes and inertials (bodies *_base_link .. *_link6): MuJoCo Menagerie
   agilex_piper/piper.xml (MIT License, Google DeepMind; derived from AgileX's piper_description
-  URDF), via shared/models/agilex_piper/piper_inertial.xml. Joint ranges: the tighter of piper-sdk's
+  URDF), with its meshes removed. Joint ranges: the tighter of piper-sdk's
   and that model's (yor_host.config.ceilings). Everything else is the project's own.
   Frames: world and base z up, x forward, y left (REP-103). Units: m, kg, rad, N, N*m.
 -->
@@ -68,7 +68,7 @@
         <geom name="plate_center_col" class="body_col" pos="0 0 -0.002" size="0.06 0.06 0.002"/>
         <geom name="plate_left_col" class="body_col" pos="0 0.0939411254969543 -0.03676955262170047" quat="0.9238795325112867 -0.3826834323650898 0 0" size="0.06 0.05 0.002"/>
         <geom name="plate_right_col" class="body_col" pos="0 -0.0939411254969543 -0.03676955262170047" quat="0.9238795325112867 0.3826834323650898 0 0" size="0.06 0.05 0.002"/>
-        <!-- park rests, one per arm (a part the builder mounts; host/yor_host/arm/park.py parks the
+        <!-- park rests, one per arm (a part the builder mounts; host/yor_host/safety/park.py parks the
              arm on it before any disable). Dimensions in the arm's base frame (the frame of
              *_base_link: origin on the wing where the PiPER is bolted, z_b normal to the wing, x_b
              forward, y_b down the wing, outward), in mm, as [x_b] x [y_b] x [z_b] ranges; the right

@@ -136,10 +136,15 @@ def joint_number(joint: int) -> int:
     return joint
 
 
+def length_error(arb_id: int, data: bytes | bytearray) -> PiperFrameError:
+    """The error for a frame whose data is not 8 bytes long, naming the frame."""
+    return PiperFrameError(f"PiPER frame {arb_id:#05x}: {len(data)} data bytes, expected 8")
+
+
 def check_data(arb_id: int, data: bytes | bytearray) -> bytes:
     """``data`` as bytes if it is 8 long; PiperFrameError naming the frame otherwise."""
     if len(data) != DLC:
-        raise PiperFrameError(f"PiPER frame {arb_id:#05x}: {len(data)} data bytes, expected 8")
+        raise length_error(arb_id, data)
     return bytes(data)
 
 

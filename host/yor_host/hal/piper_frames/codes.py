@@ -113,19 +113,17 @@ NON_ERROR_STATUSES: Final[frozenset[int]] = frozenset(
      ArmStatus.TEACHING_PAUSE))
 
 
-def arm_status_name(code: int) -> str:
-    """The name of an arm status code, or ``UNKNOWN_0x..`` for a code the SDK does not know."""
-    try:
-        return ArmStatus(code).name
-    except ValueError:
-        return f"UNKNOWN_{code:#04x}"
-
-
 def enum_name(cls: type[enum.IntEnum], code: int) -> str:
+    """The name of ``code`` in ``cls``, or ``UNKNOWN_0x..`` for a code the SDK does not know."""
     try:
         return cls(code).name
     except ValueError:
         return f"UNKNOWN_{code:#04x}"
+
+
+def arm_status_name(code: int) -> str:
+    """The name of an arm status code, or ``UNKNOWN_0x..`` for a code the SDK does not know."""
+    return enum_name(ArmStatus, code)
 
 
 class TeachStatus(enum.IntEnum):

@@ -9,7 +9,7 @@ degC, V, m) that also keeps the raw integers; the encoders are the emulated arm'
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Final, NamedTuple
+from typing import Final, NamedTuple, NoReturn
 
 from yor_host.core.changes import Change
 from yor_host.hal.piper_frames.codec import (
@@ -32,6 +32,7 @@ from yor_host.hal.piper_frames.codec import (
     check_data,
     counts,
     joint_number,
+    length_error,
 )
 from yor_host.hal.piper_frames.codes import (
     ENABLED_BIT,
@@ -142,15 +143,13 @@ def decode_arm_status(arb_id: int, data: bytes | bytearray) -> ArmStatusFeedback
     return ArmStatusFeedback(d[0], d[1], d[2], d[3], d[4], d[5], (d[6] << 8) | d[7])
 
 
-def _motor(motors: dict[int, int], arb_id: int, data: bytes | bytearray, kind: str) -> int:
-    """The motor number (1..6) of a motor feedback frame; PiperFrameError for another ID or a
-    length that is not 8."""
-    motor = motors.get(arb_id)
+def _refuse_motor_frame(motor: int | None, arb_id: int, data: bytes | bytearray,
+                        kind: str) -> NoReturn:
+    """PiperFrameError for a motor feedback frame whose ID is not one (``motor`` None) or whose
+    length is not 8 (the decoders' slow path: their fast path makes no call)."""
     if motor is None:
         raise PiperFrameError(f"{arb_id:#05x} is not a PiPER {kind} feedback frame")
-    if len(data) != DLC:
-        check_data(arb_id, data)
-    return motor
+    raise length_error(arb_id, data)
 
 
 class HighSpeedFeedback(NamedTuple):
@@ -189,7 +188,9 @@ def encode_high_speed(motor: int, speed: float, current: float, position: float)
 
 
 def decode_high_speed(arb_id: int, data: bytes | bytearray) -> HighSpeedFeedback:
-    motor = _motor(_MOTOR_OF_HIGH_SPEED, arb_id, data, "high-speed")
+    motor = _MOTOR_OF_HIGH_SPEED.get(arb_id)
+    if motor is None or len(data) != DLC:
+        _refuse_motor_frame(motor, arb_id, data, "high-speed")
     s, c, p = HIGH_SPEED_LAYOUT.unpack(data)
     return HighSpeedFeedback(motor, s, c, p)
 
@@ -258,7 +259,9 @@ def encode_low_speed(motor: int, voltage: float, driver_temp_c: float, motor_tem
 
 
 def decode_low_speed(arb_id: int, data: bytes | bytearray) -> LowSpeedFeedback:
-    motor = _motor(_MOTOR_OF_LOW_SPEED, arb_id, data, "low-speed")
+    motor = _MOTOR_OF_LOW_SPEED.get(arb_id)
+    if motor is None or len(data) != DLC:
+        _refuse_motor_frame(motor, arb_id, data, "low-speed")
     v, td, tm, st, ib = LOW_SPEED_LAYOUT.unpack(data)
     return LowSpeedFeedback(motor, v, td, tm, st, ib)
 
