@@ -34,6 +34,7 @@ import numpy.typing as npt
 from hil_sim.arms_demo import ArmsSim
 from hil_sim.dynamixel import EmulatedDynamixelBus, JawModel
 from yor_host.commands import ArmCommand
+from yor_host.config import ceilings
 from yor_host.hal import gripper as g
 from yor_host.hal.gripper import GripperDriver
 
@@ -238,7 +239,7 @@ def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None]) -> GripResult:
     mujoco.mj_forward(m, d)
     gr.connect()
     sim.bring_up()
-    top_z = 0.60 + LIFT_TRAVEL_M
+    top_z = ceilings.LIFT_SHOULDER_HEIGHT_MIN_M + LIFT_TRAVEL_M  # the lift top at zero travel
 
     def tick(cmds: dict[str, ArmCommand] | None, n: int = 1) -> None:
         for _ in range(n):

@@ -59,7 +59,6 @@ ROBOT_BODY: Final[str] = "base"
 CHASSIS_GEOM: Final[str] = "chassis_col"
 WALKER_BODY: Final[str] = "walker"
 WALKER_GEOM: Final[str] = "walker"
-LIFT_TRAVEL_MAX_M: Final[float] = 0.64  # yor.xml's lift joint range
 # Where the walker's body waits while it is not in the room: far outside the walls, beyond any
 # camera range.
 _WALKER_PARKED: Final[tuple[float, float, float]] = (100.0, 100.0, 0.0)
@@ -369,6 +368,8 @@ class NavWorld:
                       for j in ("base_x", "base_y", "base_yaw", "lift")}
         self._mocap = int(m.body_mocapid[m.body(WALKER_BODY).id]) if walker is not None else -1
         self.camera_site = DEFAULT_CAMERA_SITE
+        # The lift's travel as the robot's MJCF has it (the one definition of the column).
+        self.lift_travel_max_m = float(m.jnt_range[m.joint("lift").id][1])
         size = m.geom(CHASSIS_GEOM).size
         self.robot_half_x_m = float(size[0])  # 0.1725
         self.robot_half_y_m = float(size[1])  # 0.215
@@ -387,9 +388,9 @@ class NavWorld:
         for name, v in (("x", x), ("y", y), ("yaw", yaw), ("lift_travel_m", lift_travel_m)):
             if not math.isfinite(v):
                 raise NavWorldError(f"set_robot: {name} must be finite, got {v!r}")
-        if not 0.0 <= lift_travel_m <= LIFT_TRAVEL_MAX_M:
-            raise NavWorldError(f"set_robot: lift_travel_m must be in [0, {LIFT_TRAVEL_MAX_M}], "
-                                f"got {lift_travel_m!r}")
+        if not 0.0 <= lift_travel_m <= self.lift_travel_max_m:
+            raise NavWorldError(f"set_robot: lift_travel_m must be in "
+                                f"[0, {self.lift_travel_max_m}], got {lift_travel_m!r}")
         q = self.data.qpos
         q[self._qadr["base_x"]] = x
         q[self._qadr["base_y"]] = y

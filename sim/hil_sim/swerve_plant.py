@@ -60,6 +60,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from yor_host.core.errors import RefusedError
+from yor_host.kinematics.swerve import YOR_HALF_LENGTH_M, YOR_HALF_WIDTH_M
 
 N_MODULES = 4
 MODULE_NAMES = ("FL", "FR", "RR", "RL")
@@ -161,8 +162,8 @@ class SwervePlantParams:
     # Chassis.
     mass_kg: float = 30.0  # with lift and arms (brief: 25-35 kg)
     yaw_inertia_kgm2: float = 1.2  # [estimate]; a uniform 0.43 x 0.345 m box of 30 kg: 0.76
-    half_length_m: float = 0.106
-    half_width_m: float = 0.152
+    half_length_m: float = YOR_HALF_LENGTH_M
+    half_width_m: float = YOR_HALF_WIDTH_M
     gravity_mps2: float = 9.81
     # Tyres [estimates].
     tire_friction_coeff: float = 0.9
