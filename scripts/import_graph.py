@@ -28,12 +28,14 @@ ROOTS: dict[str, Path] = {
     "yor_host": REPO / "host" / "yor_host",
     "yor_lift_fw": REPO / "firmware" / "pico_lift" / "lib" / "lift",
     "hil_sim": REPO / "sim" / "hil_sim",
+    "yor_client": REPO / "client" / "yor_client",
 }
 
 # (rank, layer name) per package; the longest matching prefix decides. Same rank, different
 # group = not allowed to import each other (arm and nav are siblings, not a stack).
 LAYERS: dict[str, tuple[int, str]] = {
     "yor_lift_fw": (0, "firmware core"),
+    "yor_client": (0, "client"),  # the wire format and client: imports nothing of yor_host
     "yor_host": (0, "core"),  # yor_host/__init__.py: the version only
     "yor_host.core": (0, "core"),
     "yor_host.config": (1, "config"),
@@ -48,6 +50,7 @@ LAYERS: dict[str, tuple[int, str]] = {
     "yor_host.doctor": (6, "app"),
     "yor_host.firmware_tools": (6, "app"),
     "yor_host.cli": (6, "app"),
+    "yor_host.api": (6, "app"),
     "hil_sim": (7, "simulator"),
 }
 

@@ -20,7 +20,9 @@ from yor_host.firmware_tools import firmware_files
 
 REPO = Path(__file__).resolve().parent.parent
 HOST = REPO / "host" / "yor_host"
-ROBOT_COMMANDS = {"lift", "swerve", "arms", "doctor", "supervise", "firmware"}
+ROBOT_COMMANDS = {"lift", "swerve", "arms", "doctor", "supervise", "firmware",
+                  # the network interface's (yor_host.cli.remote)
+                  "keys", "state", "estop", "reset", "enable", "base", "goto", "arm", "grippers"}
 
 
 def copy_project(dst: Path) -> Path:

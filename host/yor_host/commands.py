@@ -7,6 +7,8 @@ feedback samples the subsystems report to it.
   home, stop.
 - An arm: :class:`ArmCommand` — joint targets (``q``, rad), task targets (``pos`` m and ``quat``
   wxyz relative to the top of the lift), hold, park, disable of a parked arm.
+- A gripper: :class:`GripperCommand` — a jaw position (``position_rad``) with a current limit
+  (``current_ma``, the grip force), hold.
 - :class:`Source`: who commands (teleop over navigation over policy).
 - :class:`Feedback`: one device's sample as its subsystem reports it.
 
@@ -27,11 +29,14 @@ __all__ = [
     "ARM_DISABLE",
     "ARM_HOLD",
     "ARM_PARK",
+    "GRIPPER_HOLD",
     "LIFT_STOP",
     "ArmCommand",
     "ArmKind",
     "ChassisSpeeds",
     "Feedback",
+    "GripperCommand",
+    "GripperKind",
     "LiftCommand",
     "LiftKind",
     "Source",
@@ -135,3 +140,29 @@ class ArmCommand:
 ARM_HOLD = ArmCommand("hold")
 ARM_PARK = ArmCommand("park")
 ARM_DISABLE = ArmCommand("disable")
+
+
+# -- the grippers ----------------------------------------------------------------------------------
+
+GripperKind = Literal["position", "hold"]
+
+
+@dataclass(frozen=True)
+class GripperCommand:
+    """A gripper command: ``position`` moves the jaw to ``position_rad`` (the jaw servo's shaft
+    angle in rad from its centre, the driver's SI unit: larger = more open on the YOR gripper)
+    pushing with at most ``current_ma`` (the servo's goal current in current-based position mode:
+    the grip force limit; mA, not SI, hence the name); ``hold`` (the gripper's stop) keeps the jaw
+    where it is and keeps squeezing what it holds, and carries no value."""
+
+    kind: GripperKind
+    position_rad: float = 0.0
+    current_ma: float = 0.0
+
+    @staticmethod
+    def position(position_rad: float, current_ma: float) -> GripperCommand:
+        return GripperCommand("position", position_rad=float(position_rad),
+                              current_ma=float(current_ma))
+
+
+GRIPPER_HOLD = GripperCommand("hold")

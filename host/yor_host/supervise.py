@@ -1,19 +1,22 @@
 """``yor supervise``: the process that runs on the robot's Raspberry Pi.
 
-It opens every configured device, runs one fixed-rate loop per subsystem (service the driver, step
-the supervisor), counts overruns, and on SIGINT/SIGTERM leaves every device in its stop before it
-exits. One instance at a time (a lock file). An exception inside a loop latches a software e-stop:
-a control loop that failed once is not trusted to carry on.
+It runs the robot's runtime (:class:`yor_host.runtime.robot.RobotRuntime`): every configured
+device opened (lift, base, both arms, the grippers when their subsystem exists) under ONE safety
+supervisor, one fixed-rate loop per rate, a device that is missing or drops out reported and
+retried while the rest runs on. On SIGINT/SIGTERM every device is left in its stop before the
+process exits. One instance at a time (a lock file). An exception inside a loop latches a
+software e-stop: a control loop that failed once is not trusted to carry on.
 
-Command sources (teleop, policies, navigation) reach this process through the messaging interface
-of a later issue; until then every subsystem stays DISABLED (in its stop) while the supervisor
-watches its feedback, so this is already the right thing to leave running on the robot.
+``--sim`` points every device at a running ``yor sim``'s endpoints
+(:func:`yor_host.runtime.endpoints.read_sim_endpoints`), refusing when none runs.
+
+Until a command source is connected (the network interface) every subsystem stays DISABLED (in
+its stop) while the supervisor watches its feedback.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,17 +24,12 @@ from pathlib import Path
 from typing import Any
 
 from yor_host.config import RobotConfig
-from yor_host.hal.lift import LiftDriver
+from yor_host.runtime.endpoints import Endpoints
 from yor_host.runtime.lock import SingleInstanceLock
-from yor_host.runtime.loop import FixedRateLoop
+from yor_host.runtime.robot import RobotRuntime
 from yor_host.runtime.signals import ShutdownSignals
-from yor_host.safety.base import BaseSubsystem
-from yor_host.safety.lift import LiftSubsystem
-from yor_host.safety.session import supervisor_config
-from yor_host.safety.supervisor import Supervisor
 
 log = logging.getLogger(__name__)
-STOP_FLUSH_S = 0.3  # after the loops end: keep sending the stop this long, then close
 
 
 @dataclass
@@ -47,44 +45,27 @@ class SuperviseResult:
 
 def run_supervise(cfg: RobotConfig, lock_path: str | Path | None = None,
                   status_every_s: float = 5.0, max_run_s: float | None = None,
-                  say: Callable[[str], None] = lambda s: None) -> SuperviseResult:
+                  say: Callable[[str], None] = lambda s: None,
+                  endpoints: Endpoints | None = None,
+                  on_start: Callable[[RobotRuntime], None] | None = None) -> SuperviseResult:
+    """Run the runtime until a signal (or ``max_run_s``). ``on_start``: called with the running
+    runtime (the network interface attaches there)."""
     with SingleInstanceLock(lock_path), ShutdownSignals() as sig:
-        driver = LiftDriver(cfg.lift)
-        lift = LiftSubsystem(cfg.lift, driver, cfg.safety.serial_bad_frames_per_s_max)
-        base = _open_base(cfg, driver, say)
-        subsystems: list[Any] = [lift] + ([base[1]] if base is not None else [])
-        sup = Supervisor(subsystems, supervisor_config(cfg))
-        guard = threading.Lock()  # one supervisor shared by every subsystem loop
-
-        def step_lift(now: float) -> None:
-            with guard:
-                driver.service(now)
-                sup.step(now, only="lift")
-
-        def step_base(now: float) -> None:
-            with guard:
-                sup.step(now, only="base")
-
-        def on_error(exc: BaseException) -> None:
-            now = time.monotonic()
-            with guard:
-                sup.request_estop(f"control loop error: {type(exc).__name__}: {exc}", now)
-                driver.stop(now)
-
-        loops = [FixedRateLoop("lift", cfg.safety.control_period_s, step_lift,
-                               on_error=on_error)]
-        if base is not None:
-            loops.append(FixedRateLoop("base", cfg.base.control_period_s, step_base,
-                                       on_error=on_error))
-        for loop in loops:
-            loop.start()
-        say(f"supervising: lift on {cfg.lift.port} every {cfg.safety.control_period_s * 1000:g}"
-            " ms; SIGINT/SIGTERM stops")
+        rt = RobotRuntime(cfg, endpoints=endpoints, say=say)
+        ep = rt.endpoints
+        rt.start()
         start = time.monotonic()
+        say(f"supervising: {', '.join(rt.supervisor.subsystems())}; lift on {ep.lift_port} every "
+            f"{cfg.safety.control_period_s * 1000:g} ms, base on {ep.base_bus}, arms on "
+            f"{ep.arm_buses.get('left')} / {ep.arm_buses.get('right')}; SIGINT/SIGTERM stops")
+        for name, bus in rt.buses_waiting(1.0).items():
+            say(f"{name}: not available ({bus}); retrying, the other subsystems run on")
+        if on_start is not None:
+            on_start(rt)
         reason = "signal"
         next_status = start + status_every_s
         while not sig.wait(0.1):
-            if not all(loop.alive for loop in loops):
+            if not all(loop.alive for loop in rt.loops):
                 reason = "loop failed"
                 break
             now = time.monotonic()
@@ -93,82 +74,41 @@ def run_supervise(cfg: RobotConfig, lock_path: str | Path | None = None,
                 break
             if now >= next_status:
                 next_status = now + status_every_s
-                with guard:
-                    say(_status_line(sup, driver, loops, now))
-        stopped = all(loop.stop(timeout=1.0) for loop in loops)
-        if stopped:
-            # Leave every device in its stop: disable, and keep sending the stop briefly.
-            end = time.monotonic() + STOP_FLUSH_S
-            sup.disable(None, time.monotonic())
-            while time.monotonic() < end:
-                now = time.monotonic()
-                driver.service(now)
-                sup.step(now)  # the base decelerates, then holds with its heartbeat
-                time.sleep(cfg.safety.control_period_s)
-            driver.stop(time.monotonic())
-            driver.close()
-            if base is not None:
-                base[0].shutdown()
-        else:
-            # A step is stuck in the driver: don't touch it from here. The firmware's link
-            # watchdog stops the lift within lift.link_timeout_ms of our last frame.
+                say(status_line(rt))
+        if not rt.stop():
+            # A step is stuck in a driver: nothing more is sent from here. Each device's own
+            # watchdog stops it (the lift within lift.link_timeout_ms of our last frame).
             reason = "loop failed"
         result = SuperviseResult(reason)
-        for loop in loops:
-            result.loops[loop.name] = loop.stats().to_dict()
+        result.loops = rt.loop_stats()
         result.transitions = [f"{t.t_s - start:.3f} s {t.subsystem}: {t.old.value} -> "
-                              f"{t.new.value} ({t.reason})" for t in sup.transitions]
+                              f"{t.new.value} ({t.reason})" for t in rt.supervisor.transitions]
         say(f"stopped ({reason}); every device left in its stop")
         return result
 
 
-def _open_base(cfg: RobotConfig, lift_driver: LiftDriver, say: Callable[[str], None]
-               ) -> tuple[Any, BaseSubsystem] | None:
-    """The base's bus, driver and subsystem, verified; None (and a clear line) when its bus is
-    not available, so a missing device never takes the process (or the lift) down."""
-    from yor_host.hal import swerve_tools
-    from yor_host.hal.canbus import BusOpenError, BusUrlError, open_bus
-    from yor_host.hal.swerve import SwerveDriver
-    from yor_host.hal.swerve_config import load_swerve_config
-
-    try:
-        bus = open_bus(cfg.base.bus)
-    except (BusUrlError, BusOpenError) as e:
-        say(f"base: not available ({e}); bring the bus up (scripts/can-up.sh) and restart")
-        return None
-    swerve_cfg = load_swerve_config()
-    driver = SwerveDriver(bus, swerve_cfg, feedback_timeout_s=cfg.base.feedback_timeout_s,
-                          control_period_s=cfg.base.control_period_s)
-
-    def height() -> float | None:
-        tel = lift_driver.telemetry
-        return tel.height_m if tel is not None and tel.homed else None
-
-    sub = BaseSubsystem(cfg.base, driver, height, (cfg.lift.shoulder_height_min_m,
-                                                   cfg.lift.shoulder_height_max_m))
-    report = swerve_tools.verify(driver.sparks, swerve_cfg, timeout_s=2.0)
-    sub.mark_verified(report.ok, "; ".join(report.problems))
-    say("base: controllers verified" if report.ok else
-        "base: verification FAILED, the base stays disabled: " + "; ".join(report.problems))
-    return bus, sub
-
-
-def _status_line(sup: Supervisor, driver: LiftDriver, loops: list[FixedRateLoop],
-                 now: float) -> str:
-    tel = driver.telemetry
-    age = driver.telemetry_age_s(now)
-    parts = [f"lift: {sup.state('lift').value}"]
-    if "base" in sup.subsystems():
-        parts.append(f"base: {sup.state('base').value}")
-    if sup.latched_reason("lift"):
-        parts.append(f"latched: {sup.latched_reason('lift')}")
-    if tel is None:
-        parts.append(f"no telemetry ({driver.last_error or 'connecting'})")
-    else:
-        parts.append(f"{tel.state}, telemetry age {age * 1000:.0f} ms, faults "
-                     f"{', '.join(tel.faults) or 'none'}")
-    for loop in loops:
-        st = loop.stats()
-        p99 = st.period_p99_s * 1000 if st.period_p99_s == st.period_p99_s else float("nan")
-        parts.append(f"loop {loop.name}: p99 {p99:.1f} ms, overruns {st.overruns}")
+def status_line(rt: RobotRuntime) -> str:
+    st = rt.state()
+    parts = []
+    for name in rt.supervisor.subsystems():
+        s = st[name]
+        text = f"{name}: {s['state']}"
+        if s["latched"]:
+            text += f" (latched: {s['latched']})"
+        if not s["device"]["present"]:
+            text += f" [device absent: {s['device']['error']}]"
+        parts.append(text)
+    drv = rt.wiring.lift_driver
+    if drv is not None:
+        tel = drv.telemetry
+        if tel is None:
+            parts.append(f"lift: no telemetry ({drv.last_error or 'connecting'})")
+        else:
+            age = drv.telemetry_age_s(rt.clock.now())
+            parts.append(f"lift {tel.state}, telemetry age {age * 1000:.0f} ms, faults "
+                         f"{', '.join(tel.faults) or 'none'}")
+    for name, ls in st["loops"].items():
+        p99 = ls["period_p99_s"]
+        parts.append(f"loop {name}: p99 {'-' if p99 is None else f'{p99 * 1000:.1f}'} ms, "
+                     f"overruns {ls['overruns']}")
     return "; ".join(parts)

@@ -24,10 +24,11 @@ import numpy as np
 
 from hil_sim.piper import ArmWorld, EmulatedArms
 from yor_host.arm.model import YorModel
-from yor_host.arm.setup import arm_limits, build_arms_host
+from yor_host.arm.setup import arm_limits
 from yor_host.commands import ARM_HOLD, ARM_PARK, ArmCommand, Source
 from yor_host.config import RobotConfig, load_config
 from yor_host.core.errors import CommandError
+from yor_host.runtime.robot import build_wiring
 from yor_host.safety.arm import require_parkable
 
 _chan = itertools.count()
@@ -122,13 +123,15 @@ class ArmsSim:
         self.limit_exceeded = False
 
     def _build_host(self, host_buses: dict[str, can.BusABC]) -> None:
-        """The host side as on the robot (yor_host.arm.setup): a driver per arm on its bus, a
-        controller and an ArmSubsystem per arm, one supervisor."""
-        host = build_arms_host(self.cfg.arms, self.model, host_buses,
-                               lambda: self.world.lift_travel_m, self.limits)
-        self.drivers = host.drivers
-        self.subs = host.subs
-        self.sup = host.sup
+        """The host side as on the robot, from the robot's one builder
+        (yor_host.runtime.robot.build_wiring): a driver per arm on its bus, a controller and an
+        ArmSubsystem per arm, one supervisor."""
+        host = build_wiring(self.cfg, arm_buses=host_buses, arm_model=self.model,
+                            arm_limits=self.limits,
+                            lift_travel_m=lambda: self.world.lift_travel_m)
+        self.drivers = host.arm_drivers
+        self.subs = host.arms
+        self.sup = host.supervisor
 
     def close(self) -> None:
         for pair in self.buses.values():

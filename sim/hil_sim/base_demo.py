@@ -31,8 +31,8 @@ from yor_host.hal.swerve_tools import VerifyReport
 from yor_host.kinematics.odometry import SwerveOdometry
 from yor_host.kinematics.se2 import SE2
 from yor_host.kinematics.swerve import ChassisSpeeds, SwerveKinematics
+from yor_host.runtime.robot import build_wiring
 from yor_host.safety.base import BaseSubsystem
-from yor_host.safety.session import supervisor_config
 from yor_host.safety.supervisor import Output, Supervisor
 
 _channels = itertools.count()
@@ -74,9 +74,11 @@ class BaseSim:
         self.driver = SwerveDriver(self.host_bus, swerve_cfg, self.kin,
                                    feedback_timeout_s=self.cfg.base.feedback_timeout_s,
                                    control_period_s=self.period)
-        self.sub = BaseSubsystem(self.cfg.base, self.driver, self._lift)
-        sup_cfg = dataclasses.replace(supervisor_config(self.cfg), control_period_s=self.period)
-        self.sup = Supervisor([self.sub], sup_cfg)
+        # The subsystem and its supervisor from the robot's one builder (as `yor supervise`).
+        host = build_wiring(self.cfg, base_driver=self.driver, lift_height_m=self._lift)
+        assert host.base is not None
+        self.sub: BaseSubsystem = host.base
+        self.sup: Supervisor = host.supervisor
 
     def close(self) -> None:
         for b in (self.device_bus, self.host_bus, self.meter_bus):

@@ -206,6 +206,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from hil_sim.spark import EmulatedBase, EmulatedBaseThread
     from hil_sim.swerve_plant import SwervePlant
     from yor_host.hal.swerve_config import load_swerve_config
+    from yor_host.runtime.endpoints import remove_sim_endpoints, write_sim_endpoints
 
     firmware = package_path("yor_firmware", "pico_lift")
     env = {"YOR_SIM_SEED": str(args.seed)}
@@ -244,19 +245,25 @@ def cmd_sim(args: argparse.Namespace) -> int:
             "grippers": {"kind": "serial", "endpoint": grippers.port,
                          "emulates": "U2D2 with two XM430-W350 Dynamixels (IDs 1 left, 2 right)"},
         }
+        # Where `yor supervise --sim` finds them (removed again when this simulator ends).
+        endpoints_file = write_sim_endpoints(devices)
         if args.json:
-            print(json.dumps({"devices": devices, "log": str(pico.log_path)}), flush=True)
+            print(json.dumps({"devices": devices, "log": str(pico.log_path),
+                              "endpoints_file": str(endpoints_file)}), flush=True)
         else:
             print(f"lift: {pico.port}  (yor lift status --port {pico.port})", flush=True)
             print(f"base: {url}  (yor swerve verify --bus {url})", flush=True)
             for name in ("arm_left", "arm_right", "grippers"):
                 print(f"{name}: {devices[name]['endpoint']}", flush=True)
+            print(f"endpoints: {endpoints_file}  (yor supervise --sim)", flush=True)
             print(f"log:  {pico.log_path}; Ctrl-C to stop", flush=True)
         try:
             while not stop["now"]:
                 time.sleep(0.2)
         except KeyboardInterrupt:
             pass
+        finally:
+            remove_sim_endpoints()
     for b in (bb for p in buses.values() for bb in p):
         b.shutdown()
     return EXIT_OK

@@ -3,16 +3,20 @@
 Built on :class:`hil_sim.arms_demo.ArmsSim` (emulated PiPERs in the MuJoCo world, host
 ``ArmController`` s under the supervisor at 200 Hz, task targets relative to ``lift_top``).
 
-The grippers take the real path as far as the emulators allow: per arm a host
-:class:`yor_host.hal.gripper.GripperDriver` talks Protocol 2.0 over a pty to an
-:class:`hil_sim.dynamixel.EmulatedDynamixelBus` (one XM430-W350, current-based position
-mode). Every 5 ms control tick the jaw torque in MuJoCo is computed from the emulated servo's
-control table — torque enable, goal position and the current ceiling (min(goal current, current
-limit)) — as the servo's position loop saturated at that current, times the motor's torque
-constant, and written with ``ArmWorld.set_gripper_torque``. The jaw angle is MuJoCo's (hinge 0 =
-closed = the servo's ``closed_stop_rad``); when the MuJoCo jaw stalls on the box, the angle is
-given to the emulated servo as its object (``place_object``) so its present current rises and
-the driver reports ``gripping`` as it would on the robot.
+The grippers take the real path as far as the emulators allow: both on one U2D2 as on the robot
+(``arms.gripper_port``, IDs ``arms.left_gripper_id`` / ``right_gripper_id``), built by
+:func:`yor_host.safety.gripper.build_grippers` from the configuration — a
+:class:`yor_host.hal.gripper.GripperDriver` per ID sharing one port, talking Protocol 2.0 over a
+pty to an :class:`hil_sim.dynamixel.EmulatedDynamixelBus` (two XM430-W350, current-based position
+mode, Bus Watchdog set) — and commanded only through the supervisor, as ``gripper_left`` /
+``gripper_right`` subsystems beside the arms (``GripperCommand`` from ``Source.TELEOP``, streamed
+every tick like the arms' targets). Every 5 ms control tick the jaw torque in MuJoCo is
+computed from the emulated servo's control table — torque enable, goal position and the current
+ceiling (min(goal current, current limit)) — as the servo's position loop saturated at that
+current, times the motor's torque constant, and written with ``ArmWorld.set_gripper_torque``.
+The jaw angle is MuJoCo's (hinge 0 = closed = the servo's ``closed_stop_rad``); when the MuJoCo
+jaw stalls on the box, the angle is given to the emulated servo as its object (``place_object``)
+so its present current rises and the driver reports ``gripping`` as it would on the robot.
 
 Sequence: box placed on the table in front of the lift (its free-joint qpos), lift at
 ``LIFT_TRAVEL_M``, jaws opened, both EE sites to pre-grasp poses above the box's side walls
@@ -32,11 +36,13 @@ import numpy as np
 import numpy.typing as npt
 
 from hil_sim.arms_demo import ArmsSim
-from hil_sim.dynamixel import EmulatedDynamixelBus, JawModel
-from yor_host.commands import ArmCommand
+from hil_sim.dynamixel import EmulatedDynamixelBus, EmulatedServo, JawModel
+from yor_host.commands import ArmCommand, GripperCommand, Source
 from yor_host.config import ceilings
 from yor_host.hal import gripper as g
 from yor_host.hal.gripper import GripperDriver
+from yor_host.safety.gripper import GripperSubsystem, build_grippers
+from yor_host.safety.session import build_supervisor
 
 FloatArray = npt.NDArray[np.float64]
 SIDES: tuple[str, str] = ("left", "right")
@@ -52,13 +58,15 @@ LIFT_HEIGHT_M = 0.05  # both task targets raised by this much
 HOLD_S = 1.0
 OPEN_RAD = 0.4  # jaw opening for the approach [rad]
 GRIP_CURRENT_MA = 450.0  # goal current of the close: the grip force limit
-CURRENT_LIMIT_MA = 600.0  # the servo's current limit (EEPROM), the ceiling of any goal current
+OPEN_CURRENT_MA = 600.0  # goal current of the open (the shipped arms.grip_current_ma: the most)
+CLOSED_RAD = -0.1  # the close's goal: beyond where the fingers meet, so it always squeezes
 # XM430-W350: 4.1 N*m stall at 2.3 A (12 V) -> torque constant; the servo's position loop,
 # lumped (the emulator's 10000 mA/rad softened so the 200 Hz zero-order hold stays stable).
 TORQUE_N_M_PER_A = 4.1 / 2.3
 POSITION_GAIN_MA_PER_RAD = 3000.0
 VELOCITY_GAIN_MA_PER_RAD_S = 20.0
-DXL_ID = 1
+GRIPPER_POLL_S = 0.05  # 20 Hz reads of each gripper (the runtime's 50 Hz is not needed here)
+HOST_DEAD_S = 1.0  # watched after the host is killed, holding the box
 MIN_GAIN_M = 0.03
 MAX_SLIP_M = 0.005
 
@@ -78,6 +86,20 @@ class ArmGrip:
 
 
 @dataclass
+class HostDead:
+    """The host killed while the box is held, ``HOST_DEAD_S`` of simulated time watched."""
+
+    watchdog_stop_s: dict[str, float]
+    """Per gripper: from its last instruction packet to its Bus Watchdog stop [s, simulated]."""
+    grip_current_ma: dict[str, tuple[float, float]]
+    """Per gripper: the servo's present current (closing) before the host died and at the end."""
+    box_drop_m: float
+    """Box origin height when the host died minus at the end of the watch [m]."""
+    box_slip_m: float
+    """Largest change of the box height relative to the mean EE height during the watch [m]."""
+
+
+@dataclass
 class GripResult:
     box_height_gain_m: float
     """Box origin height at the end of the hold minus before the raise [m]."""
@@ -88,6 +110,11 @@ class GripResult:
     """Time of the hold with the box at least ``MIN_GAIN_M`` above its start [s]."""
     arms: list[ArmGrip]
     notes: list[str] = field(default_factory=list)
+    gripper_states: dict[str, str] = field(default_factory=dict)
+    """The grippers' supervisor states at the end of the hold (before the host dies)."""
+    host_dead: HostDead | None = None
+    """After the hold, the host dies (nothing stepped but the world, the emulated arms and
+    servos): what the grippers' Bus Watchdog does to the held box."""
 
     @property
     def both_in_contact(self) -> bool:
@@ -118,12 +145,14 @@ def _gid(m: mujoco.MjModel, name: str) -> int:
 
 
 class Grippers:
-    """Per arm: emulated Dynamixel bus + host GripperDriver; couples them to the MuJoCo jaw."""
+    """Both grippers' servos on one emulated U2D2, the host's gripper subsystems on it (added to
+    the arms' supervisor: one supervisor for all four), coupled to the MuJoCo jaws."""
 
     def __init__(self, sim: ArmsSim) -> None:
         self.sim = sim
         m = sim.world.model
-        self.buses: dict[str, EmulatedDynamixelBus] = {}
+        arms = sim.cfg.arms
+        self.ids = {"left": arms.left_gripper_id, "right": arms.right_gripper_id}
         self.drivers: dict[str, GripperDriver] = {}
         self.jaw_qpos: dict[str, int] = {}
         self.jaw_dof: dict[str, int] = {}
@@ -132,26 +161,43 @@ class Grippers:
         self.fixed_geom = {s: _gid(m, f"{s}_fixed_jaw_col") for s in SIDES}
         box = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "box"))
         self.box_geoms = {i for i in range(m.ngeom) if int(m.geom_bodyid[i]) == box}
+        servos: dict[int, EmulatedServo] = {}
         for s in SIDES:
             j = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{s}_gripper"))
             self.jaw_qpos[s] = int(m.jnt_qposadr[j])
             self.jaw_dof[s] = int(m.jnt_dofadr[j])
             q0 = float(sim.world.data.qpos[self.jaw_qpos[s]])
-            bus = EmulatedDynamixelBus({DXL_ID: "XM430-W350"}, jaw=JawModel(initial_rad=q0))
-            self.buses[s] = bus.start()
-            self.drivers[s] = GripperDriver(bus.port, DXL_ID, current_limit_ma=CURRENT_LIMIT_MA,
-                                            grip_current_ma=GRIP_CURRENT_MA, open_rad=OPEN_RAD,
-                                            closed_rad=-0.1)
+            servos[self.ids[s]] = EmulatedServo(self.ids[s], g.MODEL_BY_NAME["XM430-W350"],
+                                                JawModel(initial_rad=q0))
+        # The servos on the simulation's clock: the lock-step run is slower than the wall clock
+        # in places (IK solves), which must not look like a silent host to the Bus Watchdog.
+        self.bus = EmulatedDynamixelBus(servos, clock=lambda: sim.t).start()
+        self.host_bus, self.subs = build_grippers(arms, self.bus.port,
+                                                  poll_period_s=GRIPPER_POLL_S)
+        for s in SIDES:
+            self.drivers[s] = self.subs[f"gripper_{s}"].driver
+        # One supervisor for the arms and the grippers (the arms' configuration and subsystems).
+        sim.sup = build_supervisor(sim.cfg, [*sim.subs.values(), *self.subs.values()])
 
     def connect(self) -> None:
         for d in self.drivers.values():
             d.connect()
 
+    def enable(self) -> None:
+        for s in SIDES:
+            self.sim.sup.enable(f"gripper_{s}", self.sim.t)
+
+    def submit(self, cmds: dict[str, GripperCommand]) -> None:
+        for s, cmd in cmds.items():
+            self.sim.sup.submit(Source.TELEOP, f"gripper_{s}", cmd, self.sim.t)
+
+    def sub(self, side: str) -> GripperSubsystem:
+        return self.subs[f"gripper_{side}"]
+
     def close(self) -> None:
         for d in self.drivers.values():
             d.disconnect()
-        for b in self.buses.values():
-            b.stop()
+        self.bus.stop()
 
     def jaw(self, side: str) -> float:
         return float(self.sim.world.data.qpos[self.jaw_qpos[side]])
@@ -159,10 +205,10 @@ class Grippers:
     def update(self) -> None:
         """The servo's current-limited position loop on the MuJoCo jaw (once per tick)."""
         d = self.sim.world.data
+        bus = self.bus
         for s in SIDES:
-            bus = self.buses[s]
             with bus.lock:
-                servo = bus.servo(DXL_ID)
+                servo = bus.servo(self.ids[s])
                 mode = servo.register(g.ADDR_OPERATING_MODE)
                 on = servo.torque_enabled and mode == g.MODE_CURRENT_BASED_POSITION
                 unit = servo.model.current_unit_ma or 1.0
@@ -204,7 +250,7 @@ class Grippers:
         """A MuJoCo jaw stalled on the box: the emulated servo gets it as its object."""
         for s, (moving, _fixed) in self.contacts().items():
             if moving:
-                self.buses[s].place_object(DXL_ID, self.jaw(s))
+                self.bus.place_object(self.ids[s], self.jaw(s))
 
 
 def _box_qpos(sim: ArmsSim) -> tuple[int, int]:
@@ -239,11 +285,14 @@ def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None]) -> GripResult:
     mujoco.mj_forward(m, d)
     gr.connect()
     sim.bring_up()
+    gr.enable()
     top_z = ceilings.LIFT_SHOULDER_HEIGHT_MIN_M + LIFT_TRAVEL_M  # the lift top at zero travel
+    jaws: dict[str, GripperCommand] = {}
 
     def tick(cmds: dict[str, ArmCommand] | None, n: int = 1) -> None:
         for _ in range(n):
             gr.update()
+            gr.submit(jaws)  # streamed like the arms' targets: a silent stream gets the hold
             sim.tick(cmds)
 
     def targets(dz: float) -> dict[str, ArmCommand]:
@@ -259,8 +308,7 @@ def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None]) -> GripResult:
         return {s: float(np.linalg.norm(sim.ee_true(s)[0] - np.array(cmds[s].pos))) * 1000.0
                 for s in SIDES}
 
-    for drv in gr.drivers.values():
-        drv.set_position(OPEN_RAD)
+    jaws.update({s: GripperCommand.position(OPEN_RAD, OPEN_CURRENT_MA) for s in SIDES})
     pre = targets(PREGRASP_HEIGHT_M)
     tick(pre, int(4.0 / sim.period))
     e = ee_err_mm(pre)
@@ -270,8 +318,7 @@ def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None]) -> GripResult:
     tick(grasp, int(2.0 / sim.period))
     e = ee_err_mm(grasp)
     say(f"grasp pose: EE error left {e['left']:.2f} mm, right {e['right']:.2f} mm")
-    for drv in gr.drivers.values():
-        drv.close(GRIP_CURRENT_MA)
+    jaws.update({s: GripperCommand.position(CLOSED_RAD, GRIP_CURRENT_MA) for s in SIDES})
     tick(grasp, int(1.0 / sim.period))
     gr.tell_servo()
     tick(grasp, int(0.2 / sim.period))
@@ -303,7 +350,34 @@ def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None]) -> GripResult:
                             st.current_ma, st.gripping, e[s]))
     if not math.isfinite(gain):
         notes.append("box state not finite")
-    res = GripResult(gain, slip, held, arms, notes)
+    res = GripResult(gain, slip, held, arms, notes,
+                     {s: sim.sup.state(f"gripper_{s}").value for s in SIDES})
     say(f"lifted: box +{gain * 1000:.1f} mm, slip {slip * 1000:.2f} mm, held {held:.2f} s, "
         f"both jaws in contact: {res.both_in_contact}")
+    res.host_dead = _kill_the_host(sim, gr, rel, bq)
+    hd = res.host_dead
+    say("host killed holding the box: Bus Watchdog stop after "
+        + ", ".join(f"{s} {hd.watchdog_stop_s[s] * 1000:.0f} ms" for s in SIDES)
+        + f"; box dropped {hd.box_drop_m * 1000:.1f} mm, slipped {hd.box_slip_m * 1000:.1f} mm "
+        f"in {HOST_DEAD_S:.1f} s")
     return res
+
+
+def _kill_the_host(sim: ArmsSim, gr: Grippers, rel: Callable[[], float],
+                   bq: int) -> HostDead:
+    """Nothing of the host runs any more: the world, the emulated PiPERs (holding their last MIT
+    command) and the emulated servos (their position loop on the MuJoCo jaw) go on."""
+    d = sim.world.data
+    servos = {s: gr.bus.servo(gr.ids[s]) for s in SIDES}
+    before = {s: servos[s].current_ma for s in SIDES}
+    last = {s: servos[s].last_instruction_s for s in SIDES}
+    z0, rel0, slip = float(d.qpos[bq + 2]), rel(), 0.0
+    for _ in range(round(HOST_DEAD_S / sim.period)):
+        sim.t += sim.period
+        gr.bus.advance(sim.t)  # the servos' own time (the bus thread does it too)
+        gr.update()
+        sim.arms.step(sim.t)
+        slip = max(slip, abs(rel() - rel0))
+    stop = {s: (servos[s].watchdog_fired_s or math.inf) - last[s] for s in SIDES}
+    return HostDead(stop, {s: (before[s], servos[s].current_ma) for s in SIDES},
+                    z0 - float(d.qpos[bq + 2]), slip)

@@ -294,3 +294,126 @@ def test_read_state_round_trip_time(driver: GripperDriver) -> None:
     print(f"read_state over the pty: median {median_ms:.2f} ms, max {times[-1] * 1e3:.2f} ms")
     assert median_ms < 20.0
     assert math.isfinite(times[-1])
+
+
+# -- the Bus Watchdog and the shared port ------------------------------------------------------
+def test_connect_sets_the_bus_watchdog_and_clears_a_dead_hosts_error(
+        bus: emu.EmulatedDynamixelBus) -> None:
+    d = GripperDriver(bus.port, 1, current_limit_ma=1000.0, bus_watchdog_ms=100)
+    d.connect()
+    try:
+        servo = bus.servo(1)
+        assert servo.register(g.ADDR_BUS_WATCHDOG) == 5  # 5 x 20 ms
+        assert d.bus_watchdog_ms == 100.0
+        d.set_position(0.2)
+        time.sleep(0.2)  # the host goes silent: the servo stops where it is
+        assert servo.watchdog_fired_s is not None
+        assert servo.torque_enabled
+        state = d.read_state()
+        assert state.bus_watchdog_expired and state.torque_enabled
+        with pytest.raises(g.GripperRefusedError, match="data range"):
+            d.set_position(1.0)  # goals are read-only until cleared
+        d.disconnect()
+        d.connect()  # a new host: 0 clears it, then the watchdog is set again
+        assert servo.register(g.ADDR_BUS_WATCHDOG) == 5
+        assert not d.read_state().bus_watchdog_expired
+        d.set_position(1.0)
+    finally:
+        d.disconnect()
+
+
+def test_bus_watchdog_rounds_down_to_its_unit_and_zero_leaves_it_off(
+        bus: emu.EmulatedDynamixelBus) -> None:
+    for ms, units in ((130, 6), (10, 1), (0, 0), (5000, 127)):
+        d = GripperDriver(bus.port, 1, bus_watchdog_ms=ms)
+        d.connect()
+        assert bus.servo(1).register(g.ADDR_BUS_WATCHDOG) == units, ms
+        assert d.bus_watchdog_ms == units * 20
+        d.torque_off()  # nothing counts with torque off
+        d.disconnect()
+    with pytest.raises(g.GripperError, match="bus_watchdog_ms"):
+        GripperDriver(bus.port, 1, bus_watchdog_ms=float("nan"))
+
+
+def test_a_silent_host_stops_the_jaw_within_the_watchdog_period(
+        bus: emu.EmulatedDynamixelBus) -> None:
+    """The host dies mid-motion (its driver thread stops): measured from the host's last packet
+    to the servo at rest with its goal where it stopped, on the emulator's wall clock."""
+    d = GripperDriver(bus.port, 1, bus_watchdog_ms=100, profile_velocity_rad_s=0.5)
+    d.connect()
+    try:
+        d.set_position(-0.1)  # closing, 2.6 s at 0.5 rad/s: still moving when the host dies
+        servo = bus.servo(1)
+        last = servo.last_instruction_s
+        end = time.monotonic() + 1.0
+        while servo.watchdog_fired_s is None and time.monotonic() < end:
+            time.sleep(0.001)
+        assert servo.watchdog_fired_s is not None
+        stop_s = servo.watchdog_fired_s - last
+        theta = servo.theta_rad
+        time.sleep(0.05)
+        assert abs(servo.theta_rad - theta) < 2e-3  # settled onto the tick it stopped at
+        assert abs(servo.velocity_rad_s) < 0.01
+        assert servo.torque_enabled
+        assert 0.100 <= stop_s <= 0.150, stop_s  # 1 ms emulator tick; slack for a loaded CI
+        print(f"host silent -> jaw stopped after {stop_s * 1000:.1f} ms (watchdog 100 ms)")
+    finally:
+        d.disconnect()
+
+
+def test_two_drivers_share_one_port_without_interleaving(
+        bus: emu.EmulatedDynamixelBus) -> None:
+    import threading
+
+    shared = g.GripperBus(bus.port)
+    a = GripperDriver(bus.port, 1, bus=shared)
+    b = GripperDriver(bus.port, 3, bus=shared)  # the XL330 on the same U2D2
+    a.connect()
+    b.connect()
+    errors: list[BaseException] = []
+
+    def hammer(d: GripperDriver) -> None:
+        try:
+            for _ in range(40):
+                d.read_state()
+        except BaseException as e:  # reported by the assertion below
+            errors.append(e)
+
+    threads = [threading.Thread(target=hammer, args=(d,)) for d in (a, b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(10)
+    assert not errors, errors
+    assert a.stats.corrupt_replies == b.stats.corrupt_replies == 0
+    assert a.stats.timeouts == b.stats.timeouts == 0
+    a.disconnect()
+    assert shared.handler is not None  # b still uses it
+    assert b.read_state().torque_enabled
+    b.disconnect()
+    assert shared.handler is None
+
+
+def test_a_restarting_host_adopts_a_squeezing_servo_without_letting_go(
+        bus: emu.EmulatedDynamixelBus, driver: GripperDriver) -> None:
+    bus.place_object(1, 0.5)
+    driver.close()
+    gripping = wait_for(driver, lambda s: s.gripping)
+    driver.disconnect()  # the host dies holding the object
+    servo = bus.servo(1)
+    offs = servo.torque_offs
+    again = GripperDriver(bus.port, 1, current_limit_ma=1000.0, grip_current_ma=600.0)
+    again.connect()
+    try:
+        assert again.adopted
+        assert servo.torque_offs == offs  # torque never went off
+        state = again.read_state()
+        assert state.gripping and state.goal_position_rad == gripping.goal_position_rad
+        assert abs(state.current_ma) >= 0.95 * abs(gripping.current_ma)  # not loosened
+    finally:
+        again.disconnect()
+    other = GripperDriver(bus.port, 1, current_limit_ma=500.0)  # another current limit
+    with pytest.raises(g.GripperError, match="would drop what it holds"):
+        other.connect()
+    assert servo.torque_enabled and servo.torque_offs == offs
+    other.disconnect()

@@ -458,3 +458,78 @@ def test_xl330_current_unit_is_one_milliamp() -> None:
     _goal(servo, -0.1, 500)
     _run(servo, 0.6)
     assert servo.register(g.ADDR_PRESENT_CURRENT) == pytest.approx(-500, abs=10)
+
+
+# -- the Bus Watchdog (address 98) -----------------------------------------------------------------
+def _write1(port: Any, dxl_id: int, address: int, value: int) -> int:
+    result, error = PH.write1ByteTxRx(port, dxl_id, address, value)
+    assert result == dxl.COMM_SUCCESS, PH.getTxRxResult(result)
+    return int(error) & 0x7F
+
+
+def test_bus_watchdog_fires_on_silence_stops_in_place_and_locks_the_goals(
+        bus: emu.EmulatedDynamixelBus, port: Any) -> None:
+    """e-Manual, Bus Watchdog(98): silence longer than the setting with torque on -> the servo
+    stops where it is, torque stays on, 98 reads -1, goal writes get a data range error; writing 0
+    clears it (a non-zero value is refused until then)."""
+    ok(*PH.write1ByteTxRx(port, 1, g.ADDR_OPERATING_MODE, g.MODE_CURRENT_BASED_POSITION))
+    ok(*PH.write4ByteTxRx(port, 1, g.ADDR_PROFILE_VELOCITY, 20))  # 0.48 rad/s: still moving
+    ok(*PH.write1ByteTxRx(port, 1, g.ADDR_TORQUE_ENABLE, 1))
+    ok(*PH.write1ByteTxRx(port, 1, g.ADDR_BUS_WATCHDOG, 5))  # 100 ms
+    ok(*PH.write4ByteTxRx(port, 1, g.ADDR_GOAL_POSITION, 2048))  # close from 1.2 rad
+    servo = bus.servo(1)
+    last = servo.last_instruction_s
+    deadline = time.monotonic() + 1.0
+    while servo.watchdog_fired_s is None and time.monotonic() < deadline:
+        time.sleep(0.001)
+    assert servo.watchdog_fired_s is not None, "the watchdog never fired"
+    fired_after_s = servo.watchdog_fired_s - last
+    assert 0.100 <= fired_after_s <= 0.150, fired_after_s  # 1 ms tick; slack for a loaded CI
+    with bus.lock:
+        theta = servo.theta_rad
+        goal = servo.register(g.ADDR_GOAL_POSITION)
+        present = servo.register(g.ADDR_PRESENT_POSITION)
+    assert abs(goal - present) <= 1  # the goal is where it stopped
+    assert 0.3 < theta < 1.2  # stopped part-way, not at the goal
+    time.sleep(0.1)
+    assert abs(servo.theta_rad - theta) < 0.01  # and stays there
+    assert servo.torque_enabled  # torque stays on
+    value, result, error = PH.read1ByteTxRx(port, 1, g.ADDR_BUS_WATCHDOG)
+    assert result == dxl.COMM_SUCCESS and value == g.BUS_WATCHDOG_ERROR  # -1
+    result, error = PH.write4ByteTxRx(port, 1, g.ADDR_GOAL_POSITION, 2100)
+    assert error & 0x7F == wire.ERR_DATA_RANGE
+    assert _write1(port, 1, g.ADDR_BUS_WATCHDOG, 5) == wire.ERR_DATA_RANGE
+    assert _write1(port, 1, g.ADDR_BUS_WATCHDOG, 0) == 0  # cleared
+    ok(*PH.write4ByteTxRx(port, 1, g.ADDR_GOAL_POSITION, 2100))  # goals writable again
+
+
+def test_bus_watchdog_is_fed_by_traffic_and_only_counts_with_torque_on(
+        bus: emu.EmulatedDynamixelBus, port: Any) -> None:
+    ok(*PH.write1ByteTxRx(port, 1, g.ADDR_BUS_WATCHDOG, 2))  # 40 ms, torque off
+    time.sleep(0.1)
+    assert bus.servo(1).watchdog_fired_s is None  # torque off: not counting
+    ok(*PH.write1ByteTxRx(port, 1, g.ADDR_TORQUE_ENABLE, 1))
+    end = time.monotonic() + 0.2
+    while time.monotonic() < end:  # a read every 10 ms feeds it
+        PH.read1ByteTxRx(port, 1, g.ADDR_BUS_WATCHDOG)
+        time.sleep(0.01)
+    assert bus.servo(1).watchdog_fired_s is None
+    time.sleep(0.08)
+    assert bus.servo(1).watchdog_fired_s is not None
+
+
+def test_bus_watchdog_range_and_broadcast_feeding(bus: emu.EmulatedDynamixelBus,
+                                                  port: Any) -> None:
+    assert _write1(port, 1, g.ADDR_BUS_WATCHDOG, 128) == wire.ERR_DATA_RANGE  # 1..127 x 20 ms
+    ok(*PH.write1ByteTxRx(port, 1, g.ADDR_TORQUE_ENABLE, 1))
+    ok(*PH.write1ByteTxRx(port, 1, g.ADDR_BUS_WATCHDOG, 3))  # 60 ms
+    ok(*PH.write1ByteTxRx(port, 3, g.ADDR_TORQUE_ENABLE, 1))
+    ok(*PH.write1ByteTxRx(port, 3, g.ADDR_BUS_WATCHDOG, 3))
+    sync = dxl.GroupSyncRead(port, PH, g.ADDR_PRESENT_POSITION, 4)
+    assert sync.addParam(1)
+    end = time.monotonic() + 0.2
+    while time.monotonic() < end:  # sync reads (broadcast ID) naming servo 1 only
+        assert sync.txRxPacket() == dxl.COMM_SUCCESS
+        time.sleep(0.01)
+    assert bus.servo(1).watchdog_fired_s is None
+    assert bus.servo(3).watchdog_fired_s is not None  # named by none of them

@@ -21,7 +21,7 @@ import can
 from yor_host.arm.model import YorModel
 from yor_host.arm.setup import build_arms_host
 from yor_host.commands import ARM_PARK, ArmCommand, Source
-from yor_host.config import ArmsConfig
+from yor_host.config import RobotConfig
 from yor_host.core.errors import CommandError
 from yor_host.safety.arm import require_parkable
 from yor_host.safety.supervisor import SupervisorError
@@ -46,15 +46,16 @@ class ParkOutcome:
                 "disabled": self.disabled, "error": self.error}
 
 
-def park_arms(arms: ArmsConfig, buses: Mapping[str, can.BusABC], *, timeout_s: float = 20.0,
+def park_arms(cfg: RobotConfig, buses: Mapping[str, can.BusABC], *, timeout_s: float = 20.0,
               lift_travel_m: float = 0.0, say: Callable[[str], None] = lambda _s: None,
               clock: Callable[[], float] = time.monotonic,
               sleep: Callable[[float], None] = time.sleep) -> list[ParkOutcome]:
     """Park and disable the arms on ``buses`` ("left" / "right" -> bus); see the module doc.
     ``lift_travel_m``: the lift's travel for the collision checks (0: the lowest, where the arms
     come closest to the base)."""
+    arms = cfg.arms
     model = YorModel.load(collision_margin_m=arms.self_collision_margin_m)
-    host = build_arms_host(arms, model, buses, lambda: lift_travel_m)
+    host = build_arms_host(cfg, model, buses, lambda: lift_travel_m)
     sides: Sequence[str] = list(host.drivers)
     period = arms.control_period_s
     t0 = clock()

@@ -1,8 +1,10 @@
 """The arms' host side built in one place, from robot.toml's ``[arms]`` and one CAN bus per arm:
 a ``PiperDriver`` per arm, an ``ArmController`` (Ruckig + gravity + stiffness) inside an
 ``ArmSubsystem`` per arm (its targets collision-checked against the model with the other arm where
-it is measured), and one ``Supervisor`` over them. The simulator (``hil_sim.arms_demo``) and the
-CLI (``yor arms park``) use it, so the robot and its simulation run the same host.
+it is measured). :func:`build_arm_parts` is what the robot's runtime (:mod:`yor_host.runtime.robot`,
+the one place the robot is wired) puts under its one supervisor, and what the simulator's arms
+demo gets through it; :func:`build_arms_host` puts the same parts under a supervisor of their own
+(made by :func:`yor_host.safety.session.build_supervisor`) for ``yor arms park``.
 """
 
 from __future__ import annotations
@@ -16,11 +18,12 @@ import numpy as np
 from yor_host.arm.controller import ArmController
 from yor_host.arm.model import YorModel
 from yor_host.arm.stiffness import StiffnessGains
-from yor_host.config import ArmsConfig
+from yor_host.config import ArmsConfig, RobotConfig
 from yor_host.config.arms import JointLimits, tighten_joint_limits
 from yor_host.hal.piper import PiperDriver
 from yor_host.safety.arm import ArmSubsystem
-from yor_host.safety.supervisor import Supervisor, SupervisorConfig
+from yor_host.safety.session import build_supervisor
+from yor_host.safety.supervisor import Supervisor
 
 SIDES: tuple[str, str] = ("left", "right")
 
@@ -42,11 +45,21 @@ class ArmsHost:
     limits: JointLimits
 
 
-def build_arms_host(arms: ArmsConfig, model: YorModel, buses: Mapping[str, can.BusABC],
+@dataclass
+class ArmParts:
+    """The arms' drivers and subsystems, by side, without a supervisor (the robot's runtime puts
+    them under its one supervisor with every other subsystem)."""
+
+    drivers: dict[str, PiperDriver]
+    subs: dict[str, ArmSubsystem]
+    limits: JointLimits
+
+
+def build_arm_parts(arms: ArmsConfig, model: YorModel, buses: Mapping[str, can.BusABC],
                     lift_travel_m: Callable[[], float], limits: JointLimits | None = None,
-                    ) -> ArmsHost:
-    """Drivers, controllers, subsystems (``arm_left`` / ``arm_right`` for the sides in ``buses``)
-    and their supervisor. ``lift_travel_m`` gives the lift's travel for the collision checks."""
+                    ) -> ArmParts:
+    """Drivers, controllers and subsystems (``arm_left`` / ``arm_right`` for the sides in
+    ``buses``). ``lift_travel_m`` gives the lift's travel for the collision checks."""
     lim = arm_limits(arms) if limits is None else limits
     gains = StiffnessGains(np.array(arms.kp), np.array(arms.kd))
     lim_pairs = list(zip(lim.q_min, lim.q_max, strict=True))
@@ -69,5 +82,16 @@ def build_arms_host(arms: ArmsConfig, model: YorModel, buses: Mapping[str, can.B
         subs[side] = ArmSubsystem(f"arm_{side}", side, drivers[side], ctrl,
                                   feedback_timeout_s=arms.feedback_timeout_s,
                                   collision_check=collides, lift_travel_m=lift_travel_m)
-    sup = Supervisor(list(subs.values()), SupervisorConfig(control_period_s=arms.control_period_s))
-    return ArmsHost(drivers, subs, sup, lim)
+    return ArmParts(drivers, subs, lim)
+
+
+def build_arms_host(cfg: RobotConfig, model: YorModel, buses: Mapping[str, can.BusABC],
+                    lift_travel_m: Callable[[], float], limits: JointLimits | None = None,
+                    ) -> ArmsHost:
+    """The arms' parts (:func:`build_arm_parts`) under a supervisor of their own, made the one
+    way (:func:`yor_host.safety.session.build_supervisor`: the ``[safety]`` configuration and
+    the arms' 200 Hz period). For one-shot tools; the runtime puts the same parts under its one
+    supervisor (:mod:`yor_host.runtime.robot`)."""
+    parts = build_arm_parts(cfg.arms, model, buses, lift_travel_m, limits)
+    sup = build_supervisor(cfg, list(parts.subs.values()))
+    return ArmsHost(parts.drivers, parts.subs, sup, parts.limits)

@@ -35,7 +35,7 @@ def cmd_arms(args: argparse.Namespace) -> int:
         fail(args, str(e), action=args.action)
         return EXIT_FAIL
     try:
-        outcomes = park_arms(robot.arms, buses, timeout_s=args.timeout,
+        outcomes = park_arms(robot, buses, timeout_s=args.timeout,
                              lift_travel_m=args.lift_travel, say=progress(not args.json))
     finally:
         for b in buses.values():

@@ -1,4 +1,4 @@
-"""``yor supervise``: the robot's supervisor process, until SIGINT/SIGTERM."""
+"""``yor supervise``: the robot's runtime process, until SIGINT/SIGTERM."""
 
 from __future__ import annotations
 
@@ -8,13 +8,20 @@ from yor_host.cli.common import EXIT_FAIL, EXIT_OK, Subparsers, progress, robot_
 
 
 def cmd_supervise(args: argparse.Namespace) -> int:
+    from yor_host.runtime.endpoints import read_sim_endpoints
     from yor_host.supervise import run_supervise
 
     robot = robot_with_port(args)
     say = progress(True)
+    endpoints = None
+    if args.sim:
+        # No running `yor sim` is a YorError naming the file it looked for: main reports it.
+        endpoints = read_sim_endpoints()
+        say("--sim: devices of the running `yor sim`: " + ", ".join(
+            f"{k} {v}" for k, v in endpoints.to_dict().items() if v))
     # Another instance holding the lock is a YorError: main reports it.
     result = run_supervise(robot, lock_path=args.lock, status_every_s=args.status_every,
-                           max_run_s=args.max_run, say=say)
+                           max_run_s=args.max_run, say=say, endpoints=endpoints)
     for name, st in result.loops.items():
         say(f"loop {name}: {st['iterations']} iterations, {st['overruns']} overruns, period "
             f"p99 {(st['period_p99_s'] or 0) * 1000:.2f} ms, max "
@@ -23,9 +30,12 @@ def cmd_supervise(args: argparse.Namespace) -> int:
 
 
 def register(sub: Subparsers) -> None:
-    sv = sub.add_parser("supervise", help="the robot's supervisor process (runs until SIGTERM)")
+    sv = sub.add_parser("supervise", help="the robot's runtime: every device under the safety "
+                                          "supervisor (runs until SIGTERM)")
     sv.add_argument("--config", metavar="FILE", help="robot.toml")
     sv.add_argument("--port", help="lift serial port (default: lift.port in robot.toml)")
+    sv.add_argument("--sim", action="store_true",
+                    help="use the devices of the running `yor sim` (its endpoints file)")
     sv.add_argument("--lock", metavar="PATH", help="single-instance lock file "
                                                     "(default: $XDG_RUNTIME_DIR or /tmp)")
     sv.add_argument("--status-every", type=float, default=5.0, metavar="S",

@@ -11,6 +11,7 @@ SI tables, and the hard ceilings no configuration may loosen.
 This package imports only :mod:`yor_host.core`; everything above it imports from here.
 """
 
+from yor_host.config.api import ApiConfig
 from yor_host.config.arms import ArmsConfig, JointLimits, tighten_joint_limits
 from yor_host.config.base import BaseConfig
 from yor_host.config.lift import LiftConfig
@@ -29,6 +30,7 @@ from yor_host.core.errors import ConfigError
 
 __all__ = [
     "ENV_VAR",
+    "ApiConfig",
     "ArmsConfig",
     "BaseConfig",
     "ConfigError",

@@ -17,7 +17,17 @@ ARMS_SPEC: Final[dict[str, Spec]] = {
     "gripper_port": Str(),
     "left_gripper_id": Num(0, 252, integer=True),
     "right_gripper_id": Num(0, 252, integer=True),
-    "grip_current_ma": Num(0.0, 3000.0, lo_open=True),
+    # -- the grippers (yor_host.safety.gripper) --
+    "grip_current_ma": ceil(ceilings.GRIPPER_CURRENT_MAX_MA, "GRIPPER_CURRENT_MAX_MA"),
+    "gripper_open_rad": Num(-math.pi, math.pi),
+    "gripper_closed_rad": Num(-math.pi, math.pi),
+    "gripper_speed_max_radps": ceil(ceilings.GRIPPER_JAW_SPEED_MAX_RADPS,
+                                     "GRIPPER_JAW_SPEED_MAX_RADPS"),
+    "gripper_bus_watchdog_ms": Num(ceilings.GRIPPER_BUS_WATCHDOG_UNIT_MS,
+                                   ceilings.GRIPPER_BUS_WATCHDOG_MAX_MS, integer=True,
+                                   hi_name="the Bus Watchdog's range (1..127 x 20 ms)"),
+    "gripper_feedback_timeout_s": Num(0.0, 1.0, lo_open=True),
+    # -- end of the grippers --
     **{f"kp_j{i}_nm_per_rad": Num(0.0, 500.0) for i in range(1, 7)},
     **{f"kd_j{i}_nm_s_per_rad": Num(0.0, 5.0) for i in range(1, 7)},
     "joint_speed_max_radps": ceil(ceilings.PIPER_JOINT_VEL_MAX_RADPS,
@@ -42,6 +52,11 @@ class ArmsConfig:
     left_gripper_id: int
     right_gripper_id: int
     grip_current_ma: float
+    gripper_open_rad: float
+    gripper_closed_rad: float
+    gripper_speed_max_radps: float
+    gripper_bus_watchdog_ms: int
+    gripper_feedback_timeout_s: float
     kp_j1_nm_per_rad: float
     kp_j2_nm_per_rad: float
     kp_j3_nm_per_rad: float

@@ -93,6 +93,25 @@ PIPER_JOINT_JERK_MAX_RADPS3: Final[float] = 100.0
 PIPER_MIT_TORQUE_FF_MAX_NM: Final[float] = 8.0
 
 
+# -- grippers (one Dynamixel X-series servo per jaw) ---------------------------------------------
+
+# ROBOTIS e-Manual, XM430-W350 control table: Current Limit(38) range 0..1193 at 2.69 mA per unit,
+# i.e. 3209 mA, the most any goal current can be on the shipped gripper servo. The grip's operating
+# value (arms.grip_current_ma, written as the Current Limit) may only be at or below it.
+GRIPPER_CURRENT_MAX_MA: Final[float] = 1193 * 2.69
+
+# ROBOTIS e-Manual, XM430-W350: no-load speed 46 rev/min at 12 V = 4.82 rad/s, the fastest the jaw
+# can turn; the operating jaw speed (arms.gripper_speed_max_radps, written as the Profile
+# Velocity) may only be at or below it.
+GRIPPER_JAW_SPEED_MAX_RADPS: Final[float] = 46.0 * 2.0 * math.pi / 60.0
+
+# ROBOTIS e-Manual, X-series Bus Watchdog(98): 1..127 in units of 20 ms (0 switches it off). The
+# configured watchdog (arms.gripper_bus_watchdog_ms) must lie in 20..2540 ms: it cannot be
+# switched off from the configuration.
+GRIPPER_BUS_WATCHDOG_UNIT_MS: Final[int] = 20
+GRIPPER_BUS_WATCHDOG_MAX_MS: Final[int] = 127 * GRIPPER_BUS_WATCHDOG_UNIT_MS
+
+
 # -- configuration only tightens ------------------------------------------------------------------
 
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
+from yor_host.config.api import API_SPEC, ApiConfig, cross_checks_api
 from yor_host.config.arms import ARMS_SPEC, ArmsConfig
 from yor_host.config.base import BASE_SPEC, BaseConfig, cross_checks_base
 from yor_host.config.lift import LIFT_SPEC, LiftConfig, cross_checks_lift
@@ -36,6 +37,7 @@ class RobotConfig:
     base: BaseConfig
     arms: ArmsConfig
     nav: NavConfig
+    api: ApiConfig
     source: str = "<text>"
 
 
@@ -45,6 +47,7 @@ TABLES: Final[dict[str, tuple[type[Any], Mapping[str, Spec]]]] = {
     "safety": (SafetyConfig, SAFETY_SPEC),
     "base": (BaseConfig, BASE_SPEC),
     "arms": (ArmsConfig, ARMS_SPEC),
+    "api": (ApiConfig, API_SPEC),
 }
 TABLE_NAMES: Final[tuple[str, ...]] = (*TABLES, "nav")
 
@@ -66,6 +69,7 @@ def _build(raw: Mapping[str, object], source: str) -> RobotConfig:
         problems.extend(cross_checks_lift(tables["lift"]))
         problems.extend(cross_checks_safety(tables["safety"], tables["lift"]))
         problems.extend(cross_checks_base(tables["base"]))
+        problems.extend(cross_checks_api(tables["api"]))
         problems.extend(cross_checks_nav(nav_sections, tables["base"], tables["safety"]))
         if not problems:
             nav = nav_params(nav_sections, problems)
@@ -73,7 +77,7 @@ def _build(raw: Mapping[str, object], source: str) -> RobotConfig:
         raise ConfigError(problems, source)
     assert nav is not None
     return RobotConfig(lift=tables["lift"], safety=tables["safety"], base=tables["base"],
-                       arms=tables["arms"], nav=nav, source=source)
+                       arms=tables["arms"], nav=nav, api=tables["api"], source=source)
 
 
 

@@ -15,6 +15,12 @@ reboot (which folds the multi-turn position back into 0..4095) never wraps it.
 Every transaction is bounded by the SDK's packet timeout (about 34 ms plus the bytes' time on
 the wire) and retried ``retries`` times; corrupt replies and timeouts are counted in ``stats``.
 The driver never sleeps except in ``reboot()``, which waits (bounded) for the servo to come back.
+
+Both grippers share one U2D2 (one port, IDs 1 and 2): :class:`GripperBus` owns the port and the
+one lock every transaction on it takes, and a ``GripperDriver`` per ID uses it (``bus=``), so
+the two never interleave packets on the wire. ``connect()`` sets the servo's Bus Watchdog
+(address 98, ``bus_watchdog_ms``): a host that stops talking for that long and the servo stops
+in place, torque on (see ``ADDR_BUS_WATCHDOG``).
 The control table addresses here are the only definition in the project; the emulator
 (``hil_sim.dynamixel``) uses them too.
 """
@@ -66,6 +72,14 @@ ADDR_LED = 65  # 1
 ADDR_STATUS_RETURN_LEVEL = 68  # 1
 ADDR_REGISTERED_INSTRUCTION = 69  # 1, R
 ADDR_HARDWARE_ERROR = 70  # 1, R
+ADDR_BUS_WATCHDOG = 98  # 1, signed
+"""Bus Watchdog (e-Manual, X-series): 0 off (and clears its error), 1..127 on in units of 20 ms;
+the servo sets it to -1 when no instruction packet arrived for that long with torque on: it stops
+(Profile Velocity and Acceleration applied as 0) and the goal items (100..119) become read-only
+(a write gets a data range error) until the host writes 0."""
+BUS_WATCHDOG_UNIT_MS = 20
+BUS_WATCHDOG_MAX_UNITS = 127
+BUS_WATCHDOG_ERROR = 0xFF  # -1 as the byte reads
 ADDR_GOAL_PWM = 100  # 2
 ADDR_GOAL_CURRENT = 102  # 2 (current-sensing models only)
 ADDR_GOAL_VELOCITY = 104  # 4
@@ -247,6 +261,11 @@ class GripperState:
     torque_enabled: bool
     hardware_errors: tuple[str, ...]
     alert: bool
+    bus_watchdog_expired: bool
+    """The servo's Bus Watchdog fired (address 98 reads -1): it stopped, and refuses goals until
+    ``clear_bus_watchdog()``."""
+    realtime_tick_ms: int
+    """The servo's own millisecond clock (Realtime Tick, address 120; wraps at 32767)."""
     gripping: bool
     """Stalled short of the goal with the current near the goal current, and not where the
     fingers meet: an object is held."""
@@ -276,6 +295,55 @@ def _no_value(reply: tuple[int, int]) -> tuple[None, int, int]:
     return None, result, error
 
 
+# -- the shared port ---------------------------------------------------------------------------
+class GripperBus:
+    """One U2D2 serving several servos: the port, opened once, and the lock every transaction on
+    it holds (the SDK's packets are not safe to interleave). ``GripperDriver(..., bus=bus)`` per
+    ID; the port closes when the last driver on it disconnects."""
+
+    def __init__(self, port: str, baudrate: int = 57600) -> None:
+        self.port = port
+        self.baudrate = baudrate
+        self.lock = threading.RLock()
+        self.handler: Any = None
+        self.latency_timer_ms: int | None = None
+        self._users = 0
+
+    def acquire(self) -> Any:
+        """Open the port if it is not open yet (counted); returns the SDK's port handler."""
+        with self.lock:
+            if self.handler is None:
+                handler = dxl.PortHandler(self.port)
+                try:
+                    ok = handler.setBaudRate(self.baudrate)  # opens the port
+                except (OSError, ValueError) as e:  # serial.SerialException is an OSError
+                    raise GripperPortError(
+                        f"cannot open the gripper port {self.port}: {e}; is the U2D2 plugged in "
+                        "(ls /dev/serial/by-id/) and is the user in the dialout group?") from e
+                if not ok:
+                    raise GripperPortError(f"baud rate {self.baudrate} is not one the Dynamixel "
+                                           f"SDK supports; cannot open {self.port}")
+                self.handler = handler
+                self.latency_timer_ms = latency_timer_ms(self.port)
+                if self.latency_timer_ms is not None and self.latency_timer_ms > 1:
+                    log.warning("gripper: %s latency timer is %d ms; set it to 1 ms (udev rule) "
+                                "or each read waits up to that long", self.port,
+                                self.latency_timer_ms)
+            self._users += 1
+            return self.handler
+
+    def release(self) -> None:
+        """One user fewer; the last one closes the port (torque stays as it is)."""
+        with self.lock:
+            self._users = max(0, self._users - 1)
+            if self._users == 0 and self.handler is not None:
+                try:
+                    self.handler.closePort()
+                except OSError:
+                    pass
+                self.handler = None
+
+
 # -- driver -----------------------------------------------------------------------------------
 class GripperDriver:
     """One gripper servo on its own port (``/dev/ttyUSB0``, ``/dev/serial/by-id/...``, a pty).
@@ -291,6 +359,9 @@ class GripperDriver:
     ``set_position`` without a current); None means the full current limit.
     ``fingers_meet_rad`` is where the fingers touch with nothing between them: a jaw stalled
     there has closed on nothing (``closed_empty``), anywhere else on an object (``gripping``).
+    ``bus``: the shared port of several servos (both grippers on one U2D2); without one the driver
+    opens ``port`` for itself. ``bus_watchdog_ms``: the servo's Bus Watchdog set by ``connect()``
+    (rounded down to its 20 ms unit, at most 2540 ms; 0 leaves it off).
     """
 
     def __init__(
@@ -311,13 +382,21 @@ class GripperDriver:
         fingers_meet_rad: float = 0.0,
         grip_current_fraction: float = 0.7,
         grip_position_error_rad: float = 0.03,
+        bus_watchdog_ms: float = 0.0,
+        bus: GripperBus | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not 0 <= dxl_id <= 252:
             raise GripperError(f"Dynamixel ID {dxl_id} is out of range 0..252")
-        self.port = port
+        if not (math.isfinite(bus_watchdog_ms) and bus_watchdog_ms >= 0):
+            raise GripperError(f"bus_watchdog_ms = {bus_watchdog_ms} must be finite and >= 0")
+        self.bus = bus if bus is not None else GripperBus(port, baudrate)
+        self.port = self.bus.port
         self.dxl_id = dxl_id
-        self.baudrate = baudrate
+        self.baudrate = self.bus.baudrate
+        self.bus_watchdog_request_ms = bus_watchdog_ms
+        self.bus_watchdog_ms = 0.0
+        """The Bus Watchdog in force (after rounding to its unit), ms; 0 = off."""
         self.current_limit_request_ma = current_limit_ma
         self.grip_current_ma = grip_current_ma
         self.open_current_ma = open_current_ma
@@ -341,9 +420,11 @@ class GripperDriver:
         self.alert = False
         """The last status packet carried the hardware alert bit."""
         self.latency_timer_ms: int | None = None
+        self.adopted = False
+        """The last connect found the servo running as configured (torque on) and left it so."""
         self._port: Any = None
         self._ph: Any = dxl.PacketHandler(2.0)
-        self._lock = threading.RLock()
+        self._lock = self.bus.lock
 
     # -- naming -----------------------------------------------------------------------------
     @property
@@ -357,27 +438,18 @@ class GripperDriver:
 
     # -- lifecycle --------------------------------------------------------------------------
     def open_port(self) -> None:
-        """Open the serial port at the configured baud rate (no traffic)."""
-        if self._port is not None:
-            return
-        handler = dxl.PortHandler(self.port)
-        try:
-            ok = handler.setBaudRate(self.baudrate)  # opens the port
-        except (OSError, ValueError) as e:  # serial.SerialException is an OSError
-            raise GripperPortError(
-                f"cannot open the gripper port {self.port}: {e}; is the U2D2 plugged in "
-                "(ls /dev/serial/by-id/) and is the user in the dialout group?") from e
-        if not ok:
-            raise GripperPortError(f"baud rate {self.baudrate} is not one the Dynamixel SDK "
-                                   f"supports; cannot open {self.port}")
-        self._port = handler
-        self.latency_timer_ms = latency_timer_ms(self.port)
-        if self.latency_timer_ms is not None and self.latency_timer_ms > 1:
-            log.warning("gripper: %s latency timer is %d ms; set it to 1 ms (udev rule) or each "
-                        "read waits up to that long", self.port, self.latency_timer_ms)
+        """Open the serial port at the configured baud rate (no traffic); shared with the other
+        drivers on the same ``bus``."""
+        with self._lock:
+            if self._port is not None:
+                return
+            self._port = self.bus.acquire()
+            self.latency_timer_ms = self.bus.latency_timer_ms
 
     def connect(self) -> DynamixelModel:
-        """Open, ping, check the model, configure (mode 5, current limit), enable torque."""
+        """Open, ping, check the model, configure (mode 5, current limit), enable torque. A servo
+        found running as configured (torque on: a host restarting) is adopted as it is — no
+        torque-off, its goal kept — so a jaw holding an object keeps holding it (``adopted``)."""
         with self._lock:
             self.open_port()
             try:
@@ -394,11 +466,8 @@ class GripperDriver:
         """Close the port (torque stays as it is: the jaw keeps its grip)."""
         with self._lock:
             if self._port is not None:
-                try:
-                    self._port.closePort()
-                except OSError:
-                    pass
-            self._port = None
+                self._port = None
+                self.bus.release()
 
     def __enter__(self) -> Self:
         self.connect()
@@ -410,12 +479,13 @@ class GripperDriver:
 
     # -- transactions -----------------------------------------------------------------------
     def _txrx(self, what: str, call: Callable[[], tuple[Any, int, int]],
-              *, check_error: bool = True) -> Any:
-        """Run one SDK transaction with retries; returns its value. Raises a clear error."""
+              *, check_error: bool = True, retries: int | None = None) -> Any:
+        """Run one SDK transaction with retries (``retries``, default the driver's); returns its
+        value. Raises a clear error."""
         if self._port is None:
             raise GripperPortError(f"the gripper port {self.port} is not open (connect() first)")
         last = dxl.COMM_SUCCESS
-        tries = self.retries + 1
+        tries = (self.retries if retries is None else retries) + 1
         with self._lock:
             t0 = self._clock()
             for attempt in range(tries):
@@ -425,7 +495,7 @@ class GripperDriver:
                 try:
                     value, result, error = call()
                 except OSError as e:  # the port vanished (U2D2 unplugged)
-                    self._port.is_using = False
+                    self._port.is_using = False  # the SDK's flag; left set after an exception
                     raise GripperPortError(f"{self._who}: port failed during {what}: {e}") from e
                 if result == dxl.COMM_SUCCESS:
                     self.alert = bool(error & STATUS_ALERT)
@@ -454,9 +524,10 @@ class GripperDriver:
                 "and for a second servo with the same ID")
         raise GripperCommError(f"{self._who}: {what} failed: {self._ph.getTxRxResult(last)}")
 
-    def _read(self, address: int, length: int, what: str) -> bytes:
+    def _read(self, address: int, length: int, what: str, retries: int | None = None) -> bytes:
         data = self._txrx(f"read of {what} (addr {address}, {length} bytes)",
-                          lambda: self._ph.readTxRx(self._port, self.dxl_id, address, length))
+                          lambda: self._ph.readTxRx(self._port, self.dxl_id, address, length),
+                          retries=retries)
         return bytes(data)
 
     def _write(self, address: int, size: int, value: int, what: str) -> None:
@@ -470,6 +541,21 @@ class GripperDriver:
         self._txrx(f"write of {what} (addr {address}) = {value}",
                    lambda: _no_value(self._ph.writeTxRx(self._port, self.dxl_id, address, size,
                                                         data)))
+
+    def answers(self) -> bool:
+        """One ping, no retry: whether the servo answers at all (the SDK's ping timeout, about
+        36 ms, is the longest it blocks the shared bus). For probing a servo that went silent."""
+        if self._port is None:
+            return False
+        with self._lock:
+            self.stats.transactions += 1
+            try:
+                _number, result, _error = self._ph.ping(self._port, self.dxl_id)
+            except OSError:
+                return False
+        if result == dxl.COMM_RX_TIMEOUT:
+            self.stats.timeouts += 1
+        return bool(result == dxl.COMM_SUCCESS)
 
     def ping(self) -> DynamixelModel:
         """Ping; look the model number up; refuse models that cannot do current-based position."""
@@ -519,24 +605,85 @@ class GripperDriver:
     def _configure(self) -> None:
         assert self.model is not None and self.model.current_limit_max is not None
         unit = self._unit()
-        self._write(ADDR_TORQUE_ENABLE, 1, 0, "torque enable")
-        self._write(ADDR_OPERATING_MODE, 1, MODE_CURRENT_BASED_POSITION, "operating mode")
+        # A Bus Watchdog error left by a host that died (goals read-only) is cleared by 0 first.
+        self._write(ADDR_BUS_WATCHDOG, 1, 0, "bus watchdog")
         max_ma = self.model.current_limit_max * unit
         limit_ma = self._clamp("current_limit", self.current_limit_request_ma, 0.0, max_ma, "mA",
                                f"{self.model.name} current limit range 0..{max_ma:.0f} mA")
         limit_units = min(round(limit_ma / unit), self.model.current_limit_max)
-        self._write(ADDR_CURRENT_LIMIT, 2, limit_units, "current limit")
+        torque = self._read(ADDR_TORQUE_ENABLE, 1, "torque enable")[0]
+        mode = self._read(ADDR_OPERATING_MODE, 1, "operating mode")[0]
+        limit_now = int.from_bytes(self._read(ADDR_CURRENT_LIMIT, 2, "current limit"), "little")
+        adopt = bool(torque) and mode == MODE_CURRENT_BASED_POSITION and limit_now == limit_units
+        if not adopt:
+            if torque:
+                self._refuse_to_release()
+                self._write(ADDR_TORQUE_ENABLE, 1, 0, "torque enable")
+            self._write(ADDR_OPERATING_MODE, 1, MODE_CURRENT_BASED_POSITION, "operating mode")
+            self._write(ADDR_CURRENT_LIMIT, 2, limit_units, "current limit")
         self.current_limit_ma = limit_units * unit
         if self.profile_velocity_rad_s > 0:
             rpm = self.profile_velocity_rad_s * 60.0 / (2 * math.pi)
             units = max(1, round(rpm / PROFILE_VELOCITY_RPM_PER_UNIT))
             self._write(ADDR_PROFILE_VELOCITY, 4, units, "profile velocity")
-        # Goal = present position and a gentle current before torque on: no jump at enable.
-        present = self._read_signed(ADDR_PRESENT_POSITION, 4, "present position")
-        self._write(ADDR_GOAL_POSITION, 4, present, "goal position")
-        self._write_goal_current(self._open_current_ma(), "goal_current")
-        self._write(ADDR_TORQUE_ENABLE, 1, 1, "torque enable")
+        if not adopt:
+            # Goal = present position and a gentle current before torque on: no jump at enable.
+            present = self._read_signed(ADDR_PRESENT_POSITION, 4, "present position")
+            self._write(ADDR_GOAL_POSITION, 4, present, "goal position")
+            self._write_goal_current(self._open_current_ma(), "goal_current")
+            self._write(ADDR_TORQUE_ENABLE, 1, 1, "torque enable")
+        # Adopted (a host restarting while the servo runs as configured, maybe squeezing what it
+        # holds): torque, goal and goal current are left as they are, so nothing is let go.
+        self.adopted = adopt
         self._check_alert("enabling torque")
+        self._write_bus_watchdog()
+
+    def _refuse_to_release(self) -> None:
+        """Torque is on with another configuration, which only a torque-off can change: refused
+        while the jaw squeezes something (the torque-off would drop it)."""
+        state = self.read_state()
+        if self.squeezing(state):
+            raise GripperError(
+                f"{self._who} is squeezing (torque on, {abs(state.current_ma):.0f} mA) with an "
+                "operating mode or current limit other than configured; changing them needs a "
+                "torque-off, which would drop what it holds: open it first, or power-cycle it")
+
+    def _bus_watchdog_units(self) -> int:
+        ms = self._clamp("bus_watchdog_ms", self.bus_watchdog_request_ms, 0.0,
+                         BUS_WATCHDOG_MAX_UNITS * BUS_WATCHDOG_UNIT_MS, "ms",
+                         f"Bus Watchdog range 0..{BUS_WATCHDOG_MAX_UNITS * BUS_WATCHDOG_UNIT_MS}"
+                         " ms")
+        units = int(ms // BUS_WATCHDOG_UNIT_MS)  # rounded down: never longer than asked
+        if ms > 0 and units == 0:
+            units = 1
+        return units
+
+    def _write_bus_watchdog(self) -> None:
+        units = self._bus_watchdog_units()
+        self._write(ADDR_BUS_WATCHDOG, 1, units, "bus watchdog")
+        self.bus_watchdog_ms = float(units * BUS_WATCHDOG_UNIT_MS)
+
+    @property
+    def bus_watchdog_armed(self) -> bool:
+        """The Bus Watchdog as last written: on (``bus_watchdog_ms`` > 0) or off."""
+        return self.bus_watchdog_ms > 0
+
+    def arm_bus_watchdog(self, armed: bool) -> None:
+        """Switch the Bus Watchdog on (at ``bus_watchdog_ms``) or off (0), e.g. off while the jaw
+        squeezes an object (the watchdog's stop would loosen the grip), on before it moves."""
+        with self._lock:
+            if armed:
+                self._write_bus_watchdog()
+            else:
+                self._write(ADDR_BUS_WATCHDOG, 1, 0, "bus watchdog")
+                self.bus_watchdog_ms = 0.0
+
+    def clear_bus_watchdog(self) -> None:
+        """After the servo's Bus Watchdog fired (the host went silent): 0 clears its error (the
+        goals writable again), then the watchdog is set again. The jaw stays where it stopped."""
+        with self._lock:
+            self._write(ADDR_BUS_WATCHDOG, 1, 0, "bus watchdog")
+            self._write_bus_watchdog()
 
     def _open_current_ma(self) -> float:
         return self.current_limit_ma if self.open_current_ma is None else self.open_current_ma
@@ -590,22 +737,37 @@ class GripperDriver:
 
         A jaw squeezing an object keeps its goal (beyond the object) and goal current, so the
         grip does not loosen; a moving jaw gets its present position as the goal. Torque stays on.
+        Squeezing is read conservatively: a jaw at rest short of a goal on the closing side keeps
+        that goal even before its current has risen to count as ``gripping`` (mistaking a squeeze
+        for a free jaw would loosen the grip: the box drops; the other mistake only lets a jaw at
+        rest push on at its current limit).
         """
         with self._lock:
             state = self.read_state()
-            if not (state.gripping or state.closed_empty):
+            if not self.squeezing(state):
                 ticks = self.rad_to_ticks(state.position_rad)
                 self._write(ADDR_GOAL_POSITION, 4, ticks, "goal position")
             return state
 
+    def squeezing(self, state: GripperState) -> bool:
+        """Pushing closed on something (or on the other finger): gripping, closed on nothing, or
+        at rest with the goal beyond the jaw on the closing side and torque on."""
+        if state.gripping or state.closed_empty:
+            return True
+        opening = 1.0 if self.open_rad >= self.closed_rad else -1.0
+        closing_goal = (state.goal_position_rad - state.position_rad) * opening \
+            < -self.grip_position_error_rad
+        return state.torque_enabled and closing_goal and not state.moving
+
     def torque_off(self) -> None:
         self._write(ADDR_TORQUE_ENABLE, 1, 0, "torque enable")
 
-    def read_state(self) -> GripperState:
-        """Read 64..146 in one transaction and decode it."""
+    def read_state(self, retries: int | None = None) -> GripperState:
+        """Read 64..146 in one transaction and decode it. ``retries``: default the driver's; 0
+        for a periodic poll on a shared bus (a silent servo then blocks it one timeout only)."""
         unit = self._unit()
         start = ADDR_TORQUE_ENABLE
-        raw = self._read(start, CONTROL_TABLE_END - start, "state")
+        raw = self._read(start, CONTROL_TABLE_END - start, "state", retries)
         now = self._clock()
 
         def u(addr: int, size: int) -> int:
@@ -619,6 +781,7 @@ class GripperDriver:
         current = s(ADDR_PRESENT_CURRENT, 2) * unit
         goal_current = u(ADDR_GOAL_CURRENT, 2) * unit
         hw = u(ADDR_HARDWARE_ERROR, 1)
+        watchdog_expired = u(ADDR_BUS_WATCHDOG, 1) == BUS_WATCHDOG_ERROR
         torque = bool(u(ADDR_TORQUE_ENABLE, 1))
         moving = bool(u(ADDR_MOVING, 1))
         opening = 1.0 if self.open_rad >= self.closed_rad else -1.0
@@ -633,7 +796,9 @@ class GripperDriver:
             temperature_c=float(u(ADDR_PRESENT_TEMPERATURE, 1)),
             voltage_v=u(ADDR_PRESENT_INPUT_VOLTAGE, 2) * VOLTAGE_V_PER_UNIT,
             moving=moving, torque_enabled=torque, hardware_errors=hardware_error_names(hw),
-            alert=self.alert or hw != 0, gripping=stalled and not empty,
+            alert=self.alert or hw != 0, bus_watchdog_expired=watchdog_expired,
+            realtime_tick_ms=u(ADDR_REALTIME_TICK, 2),
+            gripping=stalled and not empty,
             closed_empty=stalled and empty)
 
     def reboot(self) -> tuple[str, ...]:
@@ -675,6 +840,7 @@ __all__ = [
     "MODELS",
     "MODEL_BY_NAME",
     "DynamixelModel",
+    "GripperBus",
     "GripperCommError",
     "GripperDriver",
     "GripperError",

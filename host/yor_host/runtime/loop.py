@@ -166,6 +166,12 @@ class FixedRateLoop:
         return self._running
 
     @property
+    def thread_id(self) -> int | None:
+        """The OS thread id of the loop's thread (None before ``start``): for per-thread CPU."""
+        thread = self._thread
+        return thread.native_id if thread is not None else None
+
+    @property
     def stop_requested(self) -> bool:
         return self._stop.is_set()
 

@@ -7,24 +7,52 @@ supervisor. Nothing reaches the lift driver except through ``Supervisor.step``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from yor_host.commands import LIFT_STOP, LiftCommand, Source
 from yor_host.config import RobotConfig
 from yor_host.core.clock import Clock
 from yor_host.hal.lift import LiftDriver, LiftError
 from yor_host.safety.lift import LiftSubsystem
-from yor_host.safety.supervisor import Output, Supervisor, SupervisorConfig, SupervisorError
+from yor_host.safety.supervisor import (
+    Output,
+    Subsystem,
+    Supervisor,
+    SupervisorConfig,
+    SupervisorError,
+)
 
 
 def supervisor_config(cfg: RobotConfig) -> SupervisorConfig:
+    """The ``[safety]`` table as the supervisor's configuration, with each subsystem's own control
+    period (the lift at ``safety.control_period_s``, the base at ``base.control_period_s``, the
+    arms at ``arms.control_period_s``)."""
     s = cfg.safety
     return SupervisorConfig(
         source_timeouts_s={Source.TELEOP: s.teleop_timeout_s,
                            Source.NAVIGATION: s.navigation_timeout_s,
                            Source.POLICY: s.policy_timeout_s},
         takeover_hold_s=s.takeover_hold_s, min_supply_v=s.min_supply_v,
-        control_period_s=s.control_period_s)
+        control_period_s=s.control_period_s,
+        control_periods_s=control_periods(cfg))
+
+
+def control_periods(cfg: RobotConfig) -> dict[str, float]:
+    """Each subsystem's control period [s], by the supervisor's subsystem names."""
+    return {"lift": cfg.safety.control_period_s, "base": cfg.base.control_period_s,
+            "arm_left": cfg.arms.control_period_s, "arm_right": cfg.arms.control_period_s}
+
+
+def build_supervisor(cfg: RobotConfig, subsystems: Sequence[Subsystem]) -> Supervisor:
+    """The one way a supervisor is made: over ``subsystems``, from ``[safety]`` (see
+    :func:`supervisor_config`). The runtime (:mod:`yor_host.runtime.robot`) makes one for every
+    subsystem of the robot; one-shot tools and the simulator make one over the few they use."""
+    return Supervisor(subsystems, supervisor_config(cfg))
+
+
+def lift_subsystem(cfg: RobotConfig, driver: LiftDriver) -> LiftSubsystem:
+    """The lift's subsystem over its driver, with the ``[safety]`` serial-link limit."""
+    return LiftSubsystem(cfg.lift, driver, cfg.safety.serial_bad_frames_per_s_max)
 
 
 class SupervisedLift:
@@ -36,8 +64,8 @@ class SupervisedLift:
         self.driver = driver
         self.clock = clock
         self.source = source
-        self.lift = LiftSubsystem(cfg.lift, driver, cfg.safety.serial_bad_frames_per_s_max)
-        self.supervisor = Supervisor([self.lift], supervisor_config(cfg))
+        self.lift = lift_subsystem(cfg, driver)
+        self.supervisor = build_supervisor(cfg, [self.lift])
         self.period_s = cfg.safety.control_period_s
         self.command: LiftCommand = LIFT_STOP
         self.last_output: Output | None = None

@@ -23,6 +23,15 @@ decelerates, an arm holds its pose) and nothing else. Rules:
 - Low-voltage gate: enabling is refused while any reported supply voltage is below the minimum; a
   drop below it while enabled is a brown-out: reported, subsystem stopped and latched.
 - After any stop, the first output starts from rest (``from_rest`` to the subsystem's limiter).
+- Time is the supervisor's own: every call takes ``now`` from one monotonic clock (the runtime's
+  :class:`~yor_host.core.clock.Clock`). A command is stamped with ``now`` when it is submitted and
+  lives ``timeout`` from then, whatever stamp its client put on it (``stamp_s`` is kept only to
+  measure latency). Feedback is fresh from its arrival: the supervisor's ``now`` when it is taken
+  in, or the host driver's earlier receive time when the driver reports one, never a time later
+  than ``now`` (a sample stamped in the future cannot hold the feedback watchdog off; the device's
+  own stamp only orders samples and measures latency). A ``now`` earlier than the last one seen
+  (a clock running backwards) is refused with :class:`SupervisorError` naming the rule, after
+  every subsystem got its stop and every queued command was dropped; the e-stop is never refused.
 """
 
 from __future__ import annotations
@@ -135,6 +144,11 @@ class SupervisorConfig:
     # Rate limits integrate over at most one control period: a late step must not earn a bigger
     # velocity jump than an on-time one.
     control_period_s: float = 0.02
+    # Per subsystem (by name) when its loop runs at another period (the arms at 200 Hz).
+    control_periods_s: Mapping[str, float] = field(default_factory=dict)
+
+
+CLOCK_RULE = "monotonic clock: now may not run backwards"
 
 
 @dataclass
@@ -154,6 +168,8 @@ class _Sub:
     teleop_until_s: float = -math.inf
     enabled_at_s: float = -math.inf
     reset_at_s: float = -math.inf
+    command_latency_s: float = math.nan  # now - the client's stamp of the last command
+    feedback_latency_s: dict[str, float] = field(default_factory=dict)  # now - driver stamp
 
 
 class Supervisor:
@@ -165,6 +181,42 @@ class Supervisor:
         self.transitions: list[Transition] = []
         self.events: list[tuple[float, str, str]] = []  # (t, subsystem, message)
         self._now = -math.inf
+        self.clock_refusals = 0
+
+    @property
+    def now_s(self) -> float:
+        """The latest time the supervisor has seen (-inf before the first call)."""
+        return self._now
+
+    def _advance(self, now_s: float, what: str) -> None:
+        """Take ``now_s`` as the supervisor's time, or refuse it (see the module docstring)."""
+        if not now_s >= self._now:  # also refuses NaN
+            last = self._now
+            self.clock_refusals += 1
+            for s in self._subs.values():
+                s.slots.clear()  # the last command is not live any more
+                self._stop(s, last if math.isfinite(last) else 0.0, None, None,
+                           "clock ran backwards")
+            self._event(last, "supervisor", f"refused {what} at {now_s!r} s: earlier than "
+                                            f"{last:.6f} s ({CLOCK_RULE})")
+            raise SupervisorError(f"{what} refused: now = {now_s!r} s is earlier than the last "
+                                  f"time seen, {last:.6f} s ({CLOCK_RULE}); every subsystem "
+                                  "stopped")
+        self._now = now_s
+
+    def command_latency_s(self, name: str) -> float:
+        """``now - stamp_s`` of the last command submitted with a client stamp (nan: none)."""
+        return self._subs[name].command_latency_s
+
+    def feedback_age_s(self, name: str, now_s: float | None = None) -> dict[str, float]:
+        """Per device: seconds since its last accepted feedback (inf: never)."""
+        s = self._subs[name]
+        t = self._now if now_s is None else now_s
+        return {d: t - s.last_arrival.get(d, -math.inf) for d in s.sub.devices}
+
+    def device_faults(self, name: str) -> dict[str, tuple[str, ...]]:
+        """Per device: the faults and notices in its last accepted feedback."""
+        return dict(self._subs[name].device_faults)
 
     # -- inspection ----------------------------------------------------------------------------
     def state(self, name: str) -> State:
@@ -191,12 +243,18 @@ class Supervisor:
         s.state = new
 
     # -- requests ------------------------------------------------------------------------------
-    def submit(self, source: Source, subsystem: str, command: Any, now_s: float) -> None:
-        """Record a command. Invalid input raises CommandError and stops that subsystem."""
+    def submit(self, source: Source, subsystem: str, command: Any, now_s: float,
+               stamp_s: float | None = None) -> None:
+        """Record a command, stamped ``now_s`` (the supervisor's clock). ``stamp_s``: the
+        client's own stamp, kept only to measure latency. Invalid input raises CommandError and
+        stops that subsystem; a ``now_s`` earlier than the last seen raises SupervisorError."""
         s = self._subs.get(subsystem)
         if s is None:
             raise CommandError(subsystem, "subsystem", subsystem,
                                f"unknown subsystem (known: {', '.join(self._subs)})")
+        self._advance(now_s, f"a command for {subsystem}")
+        if stamp_s is not None and math.isfinite(stamp_s):
+            s.command_latency_s = now_s - stamp_s
         try:
             s.sub.check(command)
         except CommandError:
@@ -211,11 +269,16 @@ class Supervisor:
         self._subs[subsystem].teleop_until_s = -math.inf
 
     def request_estop(self, why: str, now_s: float) -> None:
+        """Never refused, whatever ``now_s`` (a clock running backwards is no reason not to
+        stop): it is taken as the latest time seen when it is earlier."""
+        now_s = now_s if now_s >= self._now else self._now
+        self._now = now_s
         self.estop.request(why, now_s)
         self._apply_estop(now_s)
 
     def set_estop_input(self, name: str, pressed: bool, now_s: float) -> None:
         """The hardware e-stop as read by a device or a GPIO."""
+        now_s = now_s if now_s >= self._now else self._now
         if self.estop.set_input(name, pressed, now_s):
             self._apply_estop(now_s)
 
@@ -227,6 +290,7 @@ class Supervisor:
     def enable(self, name: str | None, now_s: float) -> None:
         """Enable one subsystem (or all): refused with the reason while anything forbids it."""
         names = [name] if name is not None else list(self._subs)
+        self._advance(now_s, "enable")
         for n in names:
             s = self._subs[n]
             if self.estop.latched:
@@ -258,6 +322,8 @@ class Supervisor:
             self._set_state(s, State.ENABLED, "enabled by request", now_s)
 
     def disable(self, name: str | None, now_s: float) -> None:
+        """Never refused (disabling is always safe); an earlier ``now_s`` counts as the last."""
+        now_s = now_s if now_s >= self._now else self._now
         for n in [name] if name is not None else list(self._subs):
             s = self._subs[n]
             if s.state is State.ENABLED:
@@ -269,6 +335,7 @@ class Supervisor:
         All or nothing: every precondition is checked before anything changes, so a refused
         reset leaves every latch exactly as it was.
         """
+        self._advance(now_s, "reset")
         pressed = sorted(n for n, p in self.estop.inputs.items() if p)
         if self.estop.latched and pressed:
             raise SupervisorError(f"e-stop input still pressed: {', '.join(pressed)}; "
@@ -290,9 +357,34 @@ class Supervisor:
             s.reset_at_s = now_s
             self._set_state(s, State.DISABLED, "reset", now_s)
 
+    def reset_subsystem(self, name: str, now_s: float) -> None:
+        """Clear one subsystem's latched fault (the others untouched): it becomes DISABLED and
+        needs an enable before anything moves. Refused while the e-stop is latched (only
+        :meth:`reset` clears that) or while its feedback is stale. The runtime uses it when a
+        device that dropped out is back with fresh feedback."""
+        self._advance(now_s, f"reset of {name}")
+        s = self._subs[name]
+        if self.estop.latched or s.state is State.ESTOPPED:
+            raise SupervisorError(f"{name}: cannot reset alone: e-stop latched "
+                                  f"({self.estop.reason}); reset everything")
+        for dev in s.sub.devices:
+            age = now_s - s.last_arrival.get(dev, -math.inf)
+            if age > s.sub.feedback_timeout_s:
+                raise SupervisorError(f"{name}: cannot reset: {dev} feedback still stale "
+                                      f"({age:.2f} s)")
+        if s.latched or s.state is State.FAULT:
+            s.sub.clear_faults(now_s)
+        s.latched = ""
+        s.slots.clear()
+        s.reset_at_s = now_s
+        self._set_state(s, State.DISABLED, "reset", now_s)
+
     # -- feedback ------------------------------------------------------------------------------
     def feedback(self, name: str, fb: Feedback, now_s: float) -> bool:
-        """Accept one sample if it is newer than the last from its device. True when accepted."""
+        """Accept one sample if it is newer than the last from its device. True when accepted.
+
+        It is fresh from ``min(fb.arrival_s, now_s)``: never later than the supervisor's clock."""
+        self._advance(now_s, f"feedback from {name}")
         s = self._subs[name]
         prev = s.last_stamp.get(fb.device)
         if prev is not None and prev[0] == fb.boot_id and fb.device_stamp <= prev[1]:
@@ -309,7 +401,11 @@ class Supervisor:
                 # Its state (homing, targets) is gone: never carry on as if nothing happened.
                 self._latch(s, f"{fb.device} restarted while enabled", now_s)
         s.last_stamp[fb.device] = (fb.boot_id, fb.device_stamp)
-        s.last_arrival[fb.device] = fb.arrival_s
+        arrival = min(fb.arrival_s, now_s)
+        if math.isnan(fb.arrival_s):
+            arrival = s.last_arrival.get(fb.device, -math.inf)  # no time: not fresher
+        s.last_arrival[fb.device] = arrival
+        s.feedback_latency_s[fb.device] = now_s - fb.arrival_s
         s.moving = fb.moving
         if fb.estop_input is not None:
             self.set_estop_input(fb.device, fb.estop_input, now_s)
@@ -321,7 +417,7 @@ class Supervisor:
         latched_faults = fb.faults
         # Samples in flight when reset() asked the device to clear may still carry the old
         # faults: give the device one feedback timeout to clear them before latching again.
-        in_grace = fb.arrival_s - s.reset_at_s <= 2 * s.sub.feedback_timeout_s
+        in_grace = arrival - s.reset_at_s <= 2 * s.sub.feedback_timeout_s
         if latched_faults and not s.latched and s.state is not State.ESTOPPED and not in_grace:
             self._latch(s, f"{fb.device} reports {', '.join(latched_faults)}", now_s)
         s.device_faults[fb.device] = (*fb.faults, *fb.notices)
@@ -336,8 +432,9 @@ class Supervisor:
 
     # -- the step ------------------------------------------------------------------------------
     def step(self, now_s: float, only: str | None = None) -> dict[str, Output]:
-        """One control step for every subsystem, or only one (when each runs its own loop)."""
-        self._now = now_s
+        """One control step for every subsystem, or only one (when each runs its own loop).
+        A ``now_s`` earlier than the last seen: every subsystem stopped, SupervisorError."""
+        self._advance(now_s, "step")
         out: dict[str, Output] = {}
         subs = [self._subs[only]] if only is not None else list(self._subs.values())
         for s in subs:
@@ -371,7 +468,8 @@ class Supervisor:
         source, slot = chosen
         if slot.command == sub.stop_command():
             return self._stop(s, now_s, source, slot.command, "stop requested")
-        dt_limit = min(dt, self.config.control_period_s) if dt > 0 else self.config.control_period_s
+        period = self.config.control_periods_s.get(sub.name, self.config.control_period_s)
+        dt_limit = min(dt, period) if dt > 0 else period
         limited, changes = sub.limit(slot.command, now_s, dt_limit, s.stopped_last, source)
         sub.send(limited, now_s)
         s.stopped_last = False

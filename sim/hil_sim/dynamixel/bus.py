@@ -9,6 +9,10 @@ read/write, bulk read/write; others get an instruction error. Packets the parser
 cut short) get no reply, as on a real bus. The reply to ``action`` is not sent (the SDK never
 reads it; a late one would be taken for the next transaction's reply), nor is the return delay
 time modelled.
+
+Each servo's Bus Watchdog (:meth:`EmulatedServo.check_watchdog`) is fed by the instruction packets
+addressed to it (its ID, or broadcast naming it or all); whether a real servo also counts packets
+for other IDs the e-Manual does not say, so the emulator takes the stricter reading.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ import os
 import select
 import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Self
@@ -66,12 +70,15 @@ class EmulatedDynamixelBus:
 
     ``servos`` maps an ID to a model name, a ``DynamixelModel`` or an ``EmulatedServo``.
     ``boot_time_s`` is how long a servo stays silent after a reboot. ``tick_s`` is the physics
-    step (also the thread's polling period).
+    step (also the thread's polling period, on the wall clock). ``clock``: the servos' time
+    base (physics, Realtime Tick, Bus Watchdog, boot time), default the wall clock; a lock-step
+    simulation passes its own, so a host that falls behind the wall clock is not "silent".
     """
 
     def __init__(self, servos: Mapping[int, str | g.DynamixelModel | EmulatedServo],
                  *, boot_time_s: float = 0.1, tick_s: float = 0.001,
-                 jaw: JawModel | None = None) -> None:
+                 jaw: JawModel | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.servos: dict[int, EmulatedServo] = {}
         for dxl_id, spec in servos.items():
             if isinstance(spec, EmulatedServo):
@@ -80,7 +87,9 @@ class EmulatedDynamixelBus:
                 model = g.MODEL_BY_NAME[spec] if isinstance(spec, str) else spec
                 servo = EmulatedServo(dxl_id, model,
                                       JawModel(**vars(jaw)) if jaw is not None else None)
+            servo.set_clock(clock)
             self.servos[dxl_id] = servo
+        self.clock = clock
         self.boot_time_s = boot_time_s
         self.tick_s = tick_s
         self.parser = PacketParser()
@@ -92,7 +101,7 @@ class EmulatedDynamixelBus:
         self._port: str | None = None
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
-        self._last_step_s = time.monotonic()
+        self._last_step_s = clock()
 
     # -- lifecycle --------------------------------------------------------------------------
     @property
@@ -108,7 +117,7 @@ class EmulatedDynamixelBus:
         os.set_blocking(master, False)
         self._master, self._slave = master, slave
         self._stopping.clear()
-        self._last_step_s = time.monotonic()
+        self._last_step_s = self.clock()
         self._thread = threading.Thread(target=self._run, name="emulated-dynamixel",
                                         daemon=True)
         self._thread.start()
@@ -150,9 +159,11 @@ class EmulatedDynamixelBus:
         with self.lock:
             self._corrupt_next = count
 
-    def advance(self, now_s: float | None = None) -> None:
-        """Step the physics up to ``now_s`` (the thread does this; tests may too)."""
-        now = time.monotonic() if now_s is None else now_s
+    def advance(self, now_s: float | None = None, *, idle_until_s: float | None = None) -> None:
+        """Step the physics up to ``now_s`` (the thread does this; tests may too) and check the
+        Bus Watchdogs as of ``idle_until_s`` (default ``now_s``): the last time the bus was seen
+        without a pending packet."""
+        now = self.clock() if now_s is None else now_s
         with self.lock:
             elapsed = now - self._last_step_s
             if elapsed <= 0:
@@ -164,6 +175,7 @@ class EmulatedDynamixelBus:
             for servo in self.servos.values():
                 for _ in range(steps):
                     servo.step(dt)
+                servo.check_watchdog(now if idle_until_s is None else idle_until_s)
                 if servo.booting_until_s != -math.inf and now >= servo.booting_until_s:
                     servo.booting_until_s = -math.inf
                     servo._boot()
@@ -172,13 +184,13 @@ class EmulatedDynamixelBus:
     def _run(self) -> None:
         master = self._master
         assert master is not None
+        looked = self.clock()
         while not self._stopping.is_set():
             try:
                 ready, _, _ = select.select([master], [], [], self.tick_s)
             except (OSError, ValueError):
                 return
-            now = time.monotonic()
-            self.advance(now)
+            now = self.clock()
             data = b""
             if ready:
                 try:
@@ -190,8 +202,13 @@ class EmulatedDynamixelBus:
                         time.sleep(self.tick_s)
                         continue
                     return
+            # Bytes found now arrived after the last look (``looked``), perhaps long ago if this
+            # thread was not scheduled: the watchdogs are checked as of that look, so a host
+            # that did send in time is never taken for a silent one.
+            self.advance(now, idle_until_s=looked if data else now)
+            looked = now
             with self.lock:
-                packets = self.parser.feed(data, now)
+                packets = self.parser.feed(data, time.monotonic())  # bytes on the wall clock
                 replies: list[bytes] = []
                 for packet in packets:
                     replies += self.handle(packet, now)
@@ -239,6 +256,7 @@ class EmulatedDynamixelBus:
         servo = self._live(p.dxl_id, now_s)
         if servo is None:
             return []
+        servo.note_instruction(now_s)
         if inst == INST_PING:
             return [encode_status(servo.dxl_id, servo.status_error(),
                                   bytes([servo.model.number & 0xFF, servo.model.number >> 8,
@@ -292,6 +310,30 @@ class EmulatedDynamixelBus:
         servo.table[g.ADDR_REGISTERED_INSTRUCTION] = 0
         servo.write(address, data, now_s)
 
+    def _note_broadcast(self, inst: int, params: bytes, now_s: float) -> None:
+        """Feed the Bus Watchdog of every servo a broadcast instruction names."""
+        ids: set[int]
+        if inst in (INST_SYNC_READ, INST_SYNC_WRITE):
+            if len(params) < 4:
+                return
+            body = params[4:]
+            chunk = 1 if inst == INST_SYNC_READ else 1 + _u16(params, 2)
+            ids = {body[k] for k in range(0, len(body), chunk)}
+        elif inst == INST_BULK_READ:
+            ids = {params[k] for k in range(0, len(params) - 4, 5)}
+        elif inst == INST_BULK_WRITE:
+            ids = set()
+            k = 0
+            while k + 5 <= len(params):
+                ids.add(params[k])
+                k += 5 + _u16(params, k + 3)
+        else:
+            ids = set(self.servos)
+        for dxl_id in ids:
+            servo = self.servos.get(dxl_id)
+            if servo is not None and servo.responsive and now_s >= servo.booting_until_s:
+                servo.note_instruction(now_s)
+
     def _in_id_order(self, now_s: float) -> Iterable[EmulatedServo]:
         for dxl_id in sorted(self.servos):
             servo = self._live(dxl_id, now_s)
@@ -299,6 +341,7 @@ class EmulatedDynamixelBus:
                 yield servo
 
     def _broadcast(self, inst: int, params: bytes, now_s: float) -> list[bytes]:
+        self._note_broadcast(inst, params, now_s)
         replies: list[bytes] = []
         servo: EmulatedServo | None
         if inst == INST_PING:

@@ -15,12 +15,28 @@ values outside an item's range give a data range error (0x04), beyond a limit it
 above the current limit, goal position outside the position limits in position mode) a data limit
 error (0x06); a model without current sensing has no current limit or goal current items (access
 error) and refuses operating mode 5 (data range error).
+
+The Bus Watchdog (address 98), as the ROBOTIS e-Manual's X-series control table describes it
+("Bus Watchdog(98)"): 0 off, 1..127 on in units of 20 ms. While torque is on, an interval between
+instruction packets to this servo longer than the set value stops the servo and sets the item to
+-1 (Bus Watchdog Error). "When it stops, the Profile Acceleration(108) and Profile Velocity(112)
+are applied as 0": the motion stops where it is, at once (no deceleration profile). In the
+position modes that is the goal position set to the present position (reported so, as a bug
+when it was not, in ROBOTIS-GIT/DynamixelSDK#584); in velocity mode the goal velocity set to 0;
+torque stays on (the manual names no torque change; it is the Shutdown errors that turn torque
+off). With the error the goal items (Goal PWM, Goal Current, Goal Velocity, Goal Position) are
+read-only: a write gets a data range error. Writing 0 clears the error; the emulator refuses a
+non-zero value while the error stands (data range error), so a host must follow the manual's
+sequence (0, then the new value). A jaw squeezing an object keeps only what the position loop
+gives at zero error: the squeeze relaxes to ``position_gain / (position_gain + contact_stiffness)``
+of its force (see ``step``), it does not open.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import yor_host.hal.gripper as g
@@ -32,6 +48,10 @@ from hil_sim.dynamixel.protocol import (
     ERR_DATA_RANGE,
 )
 from hil_sim.dynamixel.table import Item, control_table
+
+_GOAL_ITEMS = frozenset({g.ADDR_GOAL_PWM, g.ADDR_GOAL_CURRENT, g.ADDR_GOAL_VELOCITY,
+                         g.ADDR_GOAL_POSITION})
+"""The goal items the Bus Watchdog error makes read-only."""
 
 
 @dataclass
@@ -90,12 +110,25 @@ class EmulatedServo:
         self.booting_until_s = -math.inf
         self.registered: tuple[int, bytes] | None = None
         self.reboots = 0
+        self.torque_offs = 0
+        """Writes that turned torque off (tests: a restarting host must not let go)."""
         self._overload_s = 0.0
-        self._start_s = time.monotonic()
+        self.clock: Callable[[], float] = time.monotonic
+        """The servo's time base (its bus sets it: wall time, or a simulation's clock)."""
+        self._start_s = self.clock()
+        self.last_instruction_s = self._start_s
+        """When the last instruction packet for this servo arrived (the Bus Watchdog's clock)."""
+        self.watchdog_fired_s: float | None = None
+        """When the Bus Watchdog last fired (tests measure the stop from it)."""
         for it in self.items.values():
             self._set(it.address, it.default)
         self._set(g.ADDR_ID, dxl_id)
         self._boot()
+
+    def set_clock(self, clock: Callable[[], float]) -> None:
+        """Run on ``clock`` from now on (its Realtime Tick and Bus Watchdog restart from it)."""
+        self.clock = clock
+        self._start_s = self.last_instruction_s = clock()
 
     # -- table access -----------------------------------------------------------------------
     @property
@@ -113,7 +146,7 @@ class EmulatedServo:
 
     def register(self, address: int) -> int:
         """A register's value as the host would read it (tests, scenarios)."""
-        self.publish(time.monotonic())
+        self.publish(self.clock())
         return self._get(address)
 
     @property
@@ -123,6 +156,37 @@ class EmulatedServo:
     @property
     def hardware_error(self) -> int:
         return self.table[g.ADDR_HARDWARE_ERROR]
+
+    @property
+    def bus_watchdog_expired(self) -> bool:
+        return self._get(g.ADDR_BUS_WATCHDOG) == -1
+
+    def note_instruction(self, now_s: float) -> None:
+        """An instruction packet for this servo arrived: the Bus Watchdog's interval restarts
+        (the bus has checked the watchdog up to the packet's arrival already)."""
+        self.last_instruction_s = max(self.last_instruction_s, now_s)
+
+    def check_watchdog(self, now_s: float) -> None:
+        """Fire the Bus Watchdog if torque is on and the interval since the last instruction
+        packet is longer than its setting (see the module docstring)."""
+        units = self._get(g.ADDR_BUS_WATCHDOG)
+        if units <= 0:
+            return
+        if not self.torque_enabled:
+            self.last_instruction_s = max(self.last_instruction_s, now_s)  # counts with torque on
+            return
+        if now_s - self.last_instruction_s <= units * g.BUS_WATCHDOG_UNIT_MS / 1000.0:
+            return
+        self._set(g.ADDR_BUS_WATCHDOG, -1)
+        self.watchdog_fired_s = now_s
+        mode = self._get(g.ADDR_OPERATING_MODE)
+        if mode in (g.MODE_POSITION, g.MODE_EXTENDED_POSITION, g.MODE_CURRENT_BASED_POSITION):
+            self._set(g.ADDR_GOAL_POSITION, self._raw_ticks() - self.turn_offset_ticks)
+        elif mode == g.MODE_VELOCITY:
+            self._set(g.ADDR_GOAL_VELOCITY, 0)
+        elif mode == g.MODE_PWM:
+            self._set(g.ADDR_GOAL_PWM, 0)
+        self.velocity_rad_s = 0.0
 
     def status_error(self, error: int = 0) -> int:
         return error | (ERR_ALERT if self.hardware_error else 0)
@@ -184,6 +248,8 @@ class EmulatedServo:
                 return ERR_DATA_LENGTH
             if a < g.EEPROM_END and self.torque_enabled:
                 return ERR_ACCESS
+            if self.bus_watchdog_expired and a in _GOAL_ITEMS:
+                return ERR_DATA_RANGE  # read-only until the Bus Watchdog error is cleared
             value = int.from_bytes(data[a - address: a - address + it.size], "little",
                                    signed=it.signed)
             err = self._check_value(it, value, data, address)
@@ -203,6 +269,8 @@ class EmulatedServo:
     def _check_value(self, it: Item, value: int, data: bytes, address: int) -> int:
         if not it.lo <= value <= it.hi:
             return ERR_DATA_RANGE
+        if it.address == g.ADDR_BUS_WATCHDOG and value and self.bus_watchdog_expired:
+            return ERR_DATA_RANGE  # only 0 clears the error (module docstring)
         if it.address == g.ADDR_OPERATING_MODE and value not in self.model.operating_modes:
             return ERR_DATA_RANGE
         if it.address == g.ADDR_GOAL_CURRENT:
@@ -230,6 +298,9 @@ class EmulatedServo:
             masked = bytearray(data)
             masked[g.ADDR_TORQUE_ENABLE - address] = 0
             data = bytes(masked)
+        torque_off = (address <= g.ADDR_TORQUE_ENABLE < address + len(data)
+                      and data[g.ADDR_TORQUE_ENABLE - address] == 0 and self.torque_enabled)
+        self.torque_offs += int(torque_off)
         self.table[address: address + len(data)] = data
         if torque_on and not self.hardware_error:
             self._overload_s = 0.0

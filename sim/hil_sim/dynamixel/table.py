@@ -66,7 +66,7 @@ def control_table(model: g.DynamixelModel) -> dict[int, Item]:
         Item(84, 2, 800, 0, 16383),  # position P gain
         Item(88, 2, 0, 0, 16383),  # feedforward 2nd gain
         Item(90, 2, 0, 0, 16383),  # feedforward 1st gain
-        Item(98, 1, 0, 0, 127),  # bus watchdog
+        Item(g.ADDR_BUS_WATCHDOG, 1, 0, 0, g.BUS_WATCHDOG_MAX_UNITS, signed=True),  # -1: fired
         Item(g.ADDR_GOAL_PWM, 2, 885, -885, 885, signed=True),
         Item(g.ADDR_GOAL_VELOCITY, 4, 0, -2047, 2047, signed=True),
         Item(g.ADDR_PROFILE_ACCELERATION, 4, 0, 0, 32767),

@@ -1,0 +1,554 @@
+"""The wire format of the robot's network interface: one definition, shared by robot and client.
+
+Every message is a msgspec Struct, tagged by its ``type`` field, encoded as msgpack, unknown fields
+refused. A message travels as one ZeroMQ multipart message: frame 0 is the msgpack header, and each
+numpy array in it is a raw frame of its own (frames 1..n) that the header names as
+``{"frame": i, "dtype": "<f8", "shape": [6]}`` — never pickle. Decoding refuses, with a
+:class:`~yor_client.errors.MessageError` naming the field and the limit: bytes that are not
+msgpack, wrong types, unknown fields or message types, non-finite numbers (NaN, inf), arrays of the
+wrong shape or dtype or above the topic's size limit, frames missing or left over. The
+:class:`CommandGuard` (used by the robot per lease) refuses stale and replayed commands.
+
+Units are SI and in the field names (``_m``, ``_mps``, ``_rad``, ``_radps``, ``_s``); poses of the
+arms' end effectors are relative to the top of the lift; docs/api.md lists every message.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Annotated, Any, ClassVar, Final, Literal, TypeAlias
+
+import msgspec
+import numpy as np
+
+from yor_client.errors import MessageError, ReplayError, StaleError
+
+__all__ = [
+    "PROTOCOL_VERSION",
+    "ArmDisableParked",
+    "ArmJoints",
+    "ArmPark",
+    "ArmPose",
+    "ArmState",
+    "ArmStiffness",
+    "BaseMoveTo",
+    "BaseState",
+    "BaseVelocity",
+    "Command",
+    "CommandGuard",
+    "EStop",
+    "Enable",
+    "GripperCommand",
+    "GripperState",
+    "LeaseAcquire",
+    "LeaseRelease",
+    "LeaseRenew",
+    "LiftHeight",
+    "LiftHome",
+    "LiftState",
+    "LiftVelocity",
+    "Limits",
+    "Measured",
+    "NavStatus",
+    "NavigateTo",
+    "Pose2",
+    "Reply",
+    "Request",
+    "Reset",
+    "RobotState",
+    "Stop",
+    "SubsystemStatus",
+    "decode_reply",
+    "decode_request",
+    "decode_state",
+    "encode",
+]
+
+PROTOCOL_VERSION: Final[int] = 1
+
+#: The subsystems a lease may name (the state message has a status for each one present).
+SUBSYSTEMS: Final[tuple[str, ...]] = ("lift", "base", "arm_left", "arm_right", "gripper_left",
+                                      "gripper_right", "nav")
+#: The array dtypes accepted on the wire (little-endian; converted to float64 on decode).
+DTYPES: Final[frozenset[str]] = frozenset({"<f8", "<f4"})
+
+Name = Annotated[str, msgspec.Meta(min_length=1, max_length=64)]
+Text = Annotated[str, msgspec.Meta(max_length=512)]
+Seq = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
+Side = Literal["left", "right"]
+
+
+class _Msg(msgspec.Struct, tag_field="type", forbid_unknown_fields=True, kw_only=True):
+    """The wire base: tagged by ``type``, unknown fields refused. ``SHAPES``: array field shapes
+    (class attribute, not on the wire)."""
+
+
+# -- requests ----------------------------------------------------------------------------------
+
+
+class _Request(_Msg):
+    """Every request: ``seq`` (per lease strictly increasing) and ``stamp_s`` (the client's
+    monotonic clock, s; used only to refuse stale commands and to measure latency)."""
+
+    seq: Seq
+    stamp_s: float
+
+
+class LeaseAcquire(_Request, tag="lease_acquire"):
+    """Ask for a lease: ``source`` (a configured source name: it decides the supervisor's
+    priority), the ``subsystems`` it commands, ``timeout_s`` (0 = the robot's default)."""
+
+    source: Name
+    subsystems: Annotated[list[Name], msgspec.Meta(min_length=1, max_length=8)]
+    timeout_s: float = 0.0
+
+
+class LeaseRenew(_Request, tag="lease_renew"):
+    lease: Name
+
+
+class LeaseRelease(_Request, tag="lease_release"):
+    """Release a lease: its subsystems get their stop."""
+
+    lease: Name
+
+
+class _Command(_Request):
+    lease: Name
+
+
+class BaseVelocity(_Command, tag="base_velocity"):
+    """Base velocity in the base frame: ``vx_mps`` forward, ``vy_mps`` left, ``omega_radps``
+    counter-clockwise."""
+
+    vx_mps: float
+    vy_mps: float
+    omega_radps: float
+
+
+class BaseMoveTo(_Command, tag="base_move_to"):
+    """Drive the base to a pose with the position controller (no planner). ``frame``: ``map``
+    (absolute, in the fused map frame), ``odom`` (absolute, wheel odometry frame) or ``base``
+    (a delta relative to the base's pose when the command arrives)."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    frame: Literal["map", "odom", "base"] = "map"
+
+
+class NavigateTo(_Command, tag="navigate_to"):
+    """Plan and drive to a goal pose in the map frame around obstacles."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+class LiftHeight(_Command, tag="lift_height"):
+    """Move the lift to a shoulder height (m)."""
+
+    height_m: float
+
+
+class LiftVelocity(_Command, tag="lift_velocity"):
+    """Lift velocity (m/s, + = up)."""
+
+    v_mps: float
+
+
+class LiftHome(_Command, tag="lift_home"):
+    """Home the lift onto its bottom end stop."""
+
+
+class ArmJoints(_Command, tag="arm_joints"):
+    """Joint targets, rad, shape (6,)."""
+
+    SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {"q": (6,)}
+    arm: Side
+    q: np.ndarray
+
+
+class ArmPose(_Command, tag="arm_pose"):
+    """End-effector target relative to the top of the lift: ``pos`` (m, (3,)), ``quat`` (wxyz,
+    (4,), normalised by the robot)."""
+
+    SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {"pos": (3,), "quat": (4,)}
+    arm: Side
+    pos: np.ndarray
+    quat: np.ndarray
+
+
+class ArmPark(_Command, tag="arm_park"):
+    """Onto the park rest (approach, then seat)."""
+
+    arm: Side
+
+
+class ArmDisableParked(_Command, tag="arm_disable_parked"):
+    """Disable the motors of an arm seated and at rest on its park rest."""
+
+    arm: Side
+
+
+class ArmStiffness(_Command, tag="arm_stiffness"):
+    """Joint stiffness ``kp`` (N*m/rad, (6,)) and damping ``kd`` (N*m*s/rad, (6,)), within the
+    ceilings (0..500, 0..5)."""
+
+    SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {"kp": (6,), "kd": (6,)}
+    arm: Side
+    kp: np.ndarray
+    kd: np.ndarray
+
+
+class GripperCommand(_Command, tag="gripper"):
+    """A gripper's jaw position (``position_rad``: the jaw servo's shaft angle from its centre,
+    larger = more open) and grip effort (``current_ma``: the servo's goal current, the grip force
+    limit, at most ``arms.grip_current_ma``)."""
+
+    side: Side
+    position_rad: float
+    current_ma: float
+
+
+class Stop(_Command, tag="stop"):
+    """The stop of each named subsystem of the lease (all of them when empty)."""
+
+    subsystems: Annotated[list[Name], msgspec.Meta(max_length=8)] = []
+
+
+class Enable(_Request, tag="enable"):
+    """Enable subsystems (all when empty): operator sources only."""
+
+    source: Name
+    subsystems: Annotated[list[Name], msgspec.Meta(max_length=8)] = []
+
+
+class Reset(_Request, tag="reset"):
+    """Clear the e-stop latch and latched faults (everything DISABLED): operator sources only."""
+
+    source: Name
+
+
+class EStop(_Request, tag="estop"):
+    """E-stop every subsystem (sent on the e-stop socket; any authenticated client)."""
+
+    reason: Text = "e-stop from a client"
+
+
+Command: TypeAlias = (BaseVelocity | BaseMoveTo | NavigateTo | LiftHeight | LiftVelocity | LiftHome
+                      | ArmJoints | ArmPose | ArmPark | ArmDisableParked | ArmStiffness
+                      | GripperCommand | Stop)
+Request: TypeAlias = (LeaseAcquire | LeaseRenew | LeaseRelease | Enable | Reset | EStop | Command)
+COMMANDS: Final[tuple[type[_Command], ...]] = (
+    BaseVelocity, BaseMoveTo, NavigateTo, LiftHeight, LiftVelocity, LiftHome, ArmJoints, ArmPose,
+    ArmPark, ArmDisableParked, ArmStiffness, GripperCommand, Stop)
+
+
+class Reply(_Msg, tag="reply"):
+    """The answer to every request: ``status`` accepted or refused; a refusal names the
+    ``subsystem``, ``field``, ``value`` and ``limit`` (``message`` is the whole sentence);
+    ``lease`` is the lease granted (lease_acquire)."""
+
+    seq: int
+    status: Literal["accepted", "refused"]
+    lease: str = ""
+    subsystem: str = ""
+    field: str = ""
+    value: str = ""
+    limit: str = ""
+    message: str = ""
+    robot_stamp_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "accepted"
+
+
+# -- state -------------------------------------------------------------------------------------
+
+
+class SubsystemStatus(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """One subsystem's supervisor state (disabled, enabled, fault, estopped), its latched fault
+    (``latched``: the reason, "" when none) and the devices' current faults and notices."""
+
+    state: str
+    latched: str = ""
+    faults: list[str] = []
+
+
+class Pose2(msgspec.Struct, forbid_unknown_fields=True):
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+class LiftState(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Shoulder height (m) and velocity (m/s, + = up) as measured by the lift's encoder."""
+
+    height_m: float
+    velocity_mps: float
+    homed: bool
+    moving: bool
+
+
+class BaseState(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Wheel odometry pose (odom frame), the fused pose (map frame; None without SLAM), and the
+    measured base velocity in the base frame."""
+
+    odom: Pose2
+    fused: Pose2 | None = None
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
+    omega_radps: float = 0.0
+
+
+class ArmState(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """Measured joints ``q`` (rad), ``qd`` (rad/s), ``tau`` (N*m), each (6,); the end effector
+    ``ee_pos`` (m, (3,)) and ``ee_quat`` (wxyz, (4,)) relative to the top of the lift."""
+
+    SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {
+        "q": (6,), "qd": (6,), "tau": (6,), "ee_pos": (3,), "ee_quat": (4,)}
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    ee_pos: np.ndarray
+    ee_quat: np.ndarray
+
+
+class GripperState(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The jaw servo's measured position (rad from its centre) and current (mA: the effort)."""
+
+    position_rad: float
+    current_ma: float
+
+
+class NavStatus(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The navigator: ``status`` (idle, planning, driving, reached, failed), its goal (map frame)
+    and a sentence."""
+
+    status: str
+    goal: Pose2 | None = None
+    message: str = ""
+
+
+class Measured(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+    """The measured part of the state, as the runtime's state function returns it."""
+
+    lift: LiftState | None = None
+    base: BaseState | None = None
+    arms: dict[str, ArmState] = {}
+    grippers: dict[str, GripperState] = {}
+    nav: NavStatus | None = None
+
+
+class RobotState(_Msg, tag="state"):
+    """The robot's state, published at the configured rate: ``stamp_s`` (the robot's monotonic
+    clock), ``seq`` (+1 per message: a gap is a lost message), the e-stop, a status per
+    subsystem, and the measured values (absent when that device is not configured or silent)."""
+
+    stamp_s: float
+    seq: int
+    estopped: bool = False
+    estop_reason: str = ""
+    subsystems: dict[str, SubsystemStatus] = {}
+    lift: LiftState | None = None
+    base: BaseState | None = None
+    arms: dict[str, ArmState] = {}
+    grippers: dict[str, GripperState] = {}
+    nav: NavStatus | None = None
+
+
+# -- limits ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per topic: the largest message (bytes, all frames) and array (elements) accepted."""
+
+    max_message_bytes: int = 65536
+    max_array_elements: int = 64
+
+
+REQUEST_LIMITS: Final[Limits] = Limits()
+STATE_LIMITS: Final[Limits] = Limits(max_message_bytes=1 << 20, max_array_elements=4096)
+
+
+# -- encoding ----------------------------------------------------------------------------------
+
+_tls = threading.local()
+
+
+def _enc_hook(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        frames: list[bytes] = _tls.frames
+        arr = np.ascontiguousarray(obj, dtype="<f8")
+        frames.append(arr.tobytes())
+        return {"frame": len(frames), "dtype": "<f8", "shape": list(arr.shape)}
+    raise TypeError(f"cannot encode {type(obj).__name__}")
+
+
+def encode(msg: _Msg) -> list[bytes]:
+    """The message as ZeroMQ frames: the msgpack header, then one raw frame per array."""
+    _tls.frames = []
+    try:
+        header = msgspec.msgpack.encode(msg, enc_hook=_enc_hook)
+        return [header, *_tls.frames]
+    except (TypeError, ValueError, OverflowError) as e:
+        raise MessageError(type(msg).__name__, f"cannot be encoded: {e}") from e
+    finally:
+        _tls.frames = []
+
+
+# -- decoding ----------------------------------------------------------------------------------
+
+_PATH = re.compile(r" - at `\$\.?(.*)`$")
+
+
+def _dec_hook(tp: type, obj: Any) -> Any:
+    if tp is not np.ndarray:
+        raise TypeError(f"unsupported type {tp!r}")
+    limits: Limits = _tls.limits
+    frames: Sequence[bytes] = _tls.in_frames
+    if not isinstance(obj, dict) or set(obj) != {"frame", "dtype", "shape"}:
+        raise ValueError("an array must be {frame, dtype, shape}")
+    index, dtype, shape = obj["frame"], obj["dtype"], obj["shape"]
+    if type(index) is not int or not 1 <= index < len(frames):
+        raise ValueError(f"array frame {index!r} not among frames 1..{len(frames) - 1}")
+    if dtype not in DTYPES:
+        raise ValueError(f"dtype {dtype!r} not one of {', '.join(sorted(DTYPES))}")
+    if (not isinstance(shape, list) or len(shape) > 4
+            or not all(type(n) is int and n >= 0 for n in shape)):
+        raise ValueError("shape must be a list of at most 4 non-negative integers")
+    count = math.prod(shape)
+    if count > limits.max_array_elements:
+        raise ValueError(f"{count} elements above the topic's limit of "
+                         f"{limits.max_array_elements}")
+    if index in _tls.used:
+        raise ValueError(f"frame {index} used twice")
+    _tls.used.add(index)
+    buf = frames[index]
+    want = count * np.dtype(dtype).itemsize
+    if len(buf) != want:
+        raise ValueError(f"frame {index} holds {len(buf)} bytes; shape {shape} {dtype} needs "
+                         f"{want}")
+    return np.frombuffer(buf, dtype=dtype).astype(np.float64).reshape(shape)
+
+
+_REQUEST_DECODER = msgspec.msgpack.Decoder(Request, dec_hook=_dec_hook)
+_STATE_DECODER = msgspec.msgpack.Decoder(RobotState, dec_hook=_dec_hook)
+_REPLY_DECODER = msgspec.msgpack.Decoder(Reply, dec_hook=_dec_hook)
+
+
+def _decode(decoder: msgspec.msgpack.Decoder[Any], frames: Sequence[bytes],
+            limits: Limits) -> Any:
+    if not frames:
+        raise MessageError("frames", "a message needs at least its header frame")
+    total = sum(len(f) for f in frames)
+    if total > limits.max_message_bytes:
+        raise MessageError("message", f"{total} bytes above the topic's limit of "
+                                      f"{limits.max_message_bytes}")
+    _tls.limits, _tls.in_frames, _tls.used = limits, frames, set()
+    try:
+        msg = decoder.decode(frames[0])
+    except msgspec.ValidationError as e:
+        text = str(e)
+        m = _PATH.search(text)
+        field = m.group(1) if m and m.group(1) else "message"
+        raise MessageError(field, _PATH.sub("", text)) from None
+    except msgspec.DecodeError as e:
+        raise MessageError("message", f"not a msgpack message: {e}") from None
+    finally:
+        used: set[int] = _tls.used
+        _tls.in_frames, _tls.used = (), set()
+    if len(used) != len(frames) - 1:
+        raise MessageError("frames", f"{len(frames) - 1 - len(used)} frames not named by the "
+                                     "header")
+    _check(msg, "")
+    return msg
+
+
+def _check(value: Any, path: str) -> None:
+    """Every float finite and every array of its declared shape, anywhere in the message."""
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise MessageError(path or "value", "must be finite", value)
+    elif isinstance(value, np.ndarray):
+        if not np.all(np.isfinite(value)):
+            i = int(np.flatnonzero(~np.isfinite(value.ravel()))[0])
+            raise MessageError(f"{path}[{i}]", "must be finite", float(value.ravel()[i]))
+    elif isinstance(value, msgspec.Struct):
+        shapes: dict[str, tuple[int, ...]] = getattr(type(value), "SHAPES", {})
+        for name in value.__struct_fields__:
+            v = getattr(value, name)
+            sub = f"{path}.{name}" if path else name
+            want = shapes.get(name)
+            if want is not None and isinstance(v, np.ndarray) and v.shape != want:
+                raise MessageError(sub, f"shape must be {want}, got {v.shape}")
+            _check(v, sub)
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            _check(v, f"{path}.{k}")
+    elif isinstance(value, list):
+        for i, v in enumerate(value):
+            _check(v, f"{path}[{i}]")
+
+
+def decode_request(frames: Sequence[bytes], limits: Limits = REQUEST_LIMITS) -> Request:
+    """A request (or refuses it with a MessageError naming the field and the limit)."""
+    msg: Request = _decode(_REQUEST_DECODER, frames, limits)
+    return msg
+
+
+def decode_state(frames: Sequence[bytes], limits: Limits = STATE_LIMITS) -> RobotState:
+    msg: RobotState = _decode(_STATE_DECODER, frames, limits)
+    return msg
+
+
+def decode_reply(frames: Sequence[bytes], limits: Limits = REQUEST_LIMITS) -> Reply:
+    msg: Reply = _decode(_REPLY_DECODER, frames, limits)
+    return msg
+
+
+# -- stale and replayed commands ---------------------------------------------------------------
+
+
+class CommandGuard:
+    """One lease's guard against replayed and stale requests (the robot keeps one per lease).
+
+    Replays: ``seq`` must be strictly above the lease's last accepted one. Staleness: the robot
+    cannot read the client's clock, so it tracks the smallest ``robot_now - stamp_s`` seen on
+    this lease (the clocks' offset plus the fastest delivery); a request whose ``robot_now -
+    stamp_s`` exceeds that by more than ``max_age_s`` was delayed (or held back and replayed) for
+    longer than the limit. A client stamp running backwards is refused the same way.
+    """
+
+    def __init__(self, max_age_s: float) -> None:
+        self.max_age_s = max_age_s
+        self.last_seq = -1
+        self.last_stamp_s = -math.inf
+        self.offset_s = math.inf
+
+    def check(self, seq: int, stamp_s: float, now_s: float) -> None:
+        """Accept (and record) one request or raise ReplayError / StaleError."""
+        if seq <= self.last_seq:
+            raise ReplayError("seq", f"must be above the lease's last sequence number "
+                                     f"{self.last_seq} (a replay or duplicate)", seq)
+        if stamp_s < self.last_stamp_s:
+            raise StaleError("stamp_s", f"older than the lease's last stamp "
+                                        f"{self.last_stamp_s:.6f} s (the client clock ran back)",
+                             stamp_s)
+        lag = now_s - stamp_s
+        offset = min(self.offset_s, lag)
+        age = lag - offset
+        if age > self.max_age_s:
+            raise StaleError("stamp_s", f"{age:.3f} s older than the lease's freshest request; "
+                                        f"limit {self.max_age_s:.3f} s (api.command_age_max_s)",
+                             stamp_s)
+        self.offset_s = offset
+        self.last_seq = seq
+        self.last_stamp_s = stamp_s

@@ -1,0 +1,213 @@
+"""The link between the network server and the running robot: thin, and the only way in.
+
+The runtime (``yor supervise``) owns the supervisor, its clock and the lock its loops step under;
+it builds one :class:`SupervisorLink` around them and hands it to the server::
+
+    link = SupervisorLink(supervisor, clock, state_fn, lock,
+                          sources=cfg.api.source_names(), operator_sources=cfg.api.operators)
+
+Every call takes the lock (waiting at most ``lock_timeout_s``: a runtime busy for longer refuses
+the request rather than leave it unanswered), reads ``now = clock.now()`` and calls the supervisor
+with it: the supervisor stamps commands with its own clock, never the client's. ``CommandError``
+and ``RefusedError`` from the supervisor propagate to the server, which puts them in the reply.
+Navigation goals go to an optional :class:`Navigation` (the runtime's NavStack).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Final, Protocol
+
+from yor_client.messages import Measured, RobotState, SubsystemStatus
+
+from yor_host.commands import Source
+from yor_host.core.clock import Clock
+from yor_host.core.errors import CommandError, RefusedError
+from yor_host.safety.supervisor import Supervisor
+
+__all__ = ["DEFAULT_SOURCES", "Navigation", "SupervisorLink", "measure_lift"]
+
+#: Source names and their supervisor source when the configuration names none.
+DEFAULT_SOURCES: Final[dict[str, str]] = {"cli": "teleop", "teleop": "teleop",
+                                          "navigator": "navigation", "policy": "policy"}
+_KINDS: Final[dict[str, Source]] = {"teleop": Source.TELEOP, "navigation": Source.NAVIGATION,
+                                    "policy": Source.POLICY}
+
+
+class Navigation(Protocol):
+    """What the link needs from the runtime's navigation (the NavStack as a command source)."""
+
+    def move_to(self, x_m: float, y_m: float, yaw_rad: float, frame: str, now_s: float) -> None:
+        """Position control to a pose (no planner); ``frame`` map / odom / base (a delta)."""
+
+    def navigate_to(self, x_m: float, y_m: float, yaw_rad: float, now_s: float) -> None:
+        """Plan and drive to a map-frame goal."""
+
+    def cancel(self, now_s: float) -> None:
+        """Stop navigating (the base decelerates through the supervisor)."""
+
+
+class BusyError(RefusedError):
+    """The runtime held its lock for longer than the reply bound."""
+
+
+class SupervisorLink:
+    """The server's handle on the running robot (see the module docstring)."""
+
+    def __init__(self, supervisor: Supervisor, clock: Clock, state_fn: Callable[[], Measured],
+                 lock: threading.Lock, *, operator_sources: Sequence[str] = ("cli",),
+                 sources: Mapping[str, str] | None = None,
+                 navigation: Navigation | None = None,
+                 stiffness: Callable[[str, Any, Any, float], None] | None = None,
+                 lock_timeout_s: float = 0.05) -> None:
+        self.supervisor = supervisor
+        self.clock = clock
+        self.state_fn = state_fn
+        self.lock = lock
+        self.operator_sources = tuple(operator_sources)
+        self.sources = dict(sources if sources is not None else DEFAULT_SOURCES)
+        for name, kind in self.sources.items():
+            if kind not in _KINDS:
+                raise ValueError(f"source {name!r}: kind {kind!r} not one of {', '.join(_KINDS)}")
+        for name in self.operator_sources:
+            if self.sources.get(name) != "teleop":
+                raise ValueError(f"operator source {name!r} must be a teleop source: an operator"
+                                 " is never navigation or a policy")
+        self.navigation = navigation
+        self.stiffness = stiffness
+        self.lock_timeout_s = lock_timeout_s
+        self._seq = 0
+
+    # -- helpers -------------------------------------------------------------------------------
+    def source(self, name: str) -> Source:
+        """The supervisor source a configured name maps to (refused for an unknown name)."""
+        kind = self.sources.get(name)
+        if kind is None:
+            raise CommandError("api", "source", name,
+                               f"not a configured source ({', '.join(sorted(self.sources))}; "
+                               "api.teleop_sources / navigation_sources / policy_sources)")
+        return _KINDS[kind]
+
+    def subsystems(self) -> list[str]:
+        names = self.supervisor.subsystems()
+        return [*names, "nav"] if self.navigation is not None else names
+
+    def stop_command(self, subsystem: str) -> Any:
+        """The subsystem's own stop command (``Subsystem.stop_command()``)."""
+        # The supervisor keeps its subsystems in a private table; it has no public accessor.
+        return self.supervisor._subs[subsystem].sub.stop_command()
+
+    def _locked(self, timeout_s: float | None = None) -> _Locked:
+        return _Locked(self.lock, self.lock_timeout_s if timeout_s is None else timeout_s)
+
+    def _operator(self, source_name: str, what: str) -> None:
+        if source_name not in self.operator_sources:
+            raise CommandError("supervisor", "source", source_name,
+                               f"{what} only from an operator source (api.operator_sources = "
+                               f"{', '.join(self.operator_sources)}); never a policy")
+
+    # -- requests ------------------------------------------------------------------------------
+    def submit(self, source_name: str, subsystem: str, command: Any) -> None:
+        """Hand one command to the supervisor, stamped with the link's clock."""
+        source = self.source(source_name)
+        with self._locked():
+            now = self.clock.now()
+            self.supervisor.submit(source, subsystem, command, now)
+
+    def navigate(self, source_name: str, kind: str, x_m: float, y_m: float, yaw_rad: float,
+                 frame: str = "map") -> None:
+        self.source(source_name)
+        nav = self.navigation
+        if nav is None:
+            raise CommandError("nav", "navigation", kind, "no navigation running in this runtime")
+        with self._locked():
+            now = self.clock.now()
+            if kind == "navigate_to":
+                nav.navigate_to(x_m, y_m, yaw_rad, now)
+            else:
+                nav.move_to(x_m, y_m, yaw_rad, frame, now)
+
+    def cancel_navigation(self) -> None:
+        if self.navigation is not None:
+            with self._locked():
+                self.navigation.cancel(self.clock.now())
+
+    def set_stiffness(self, source_name: str, arm: str, kp: Any, kd: Any) -> None:
+        self.source(source_name)
+        if self.stiffness is None:
+            raise CommandError(arm, "stiffness", "kp/kd",
+                               "this runtime takes no stiffness gains (no stiffness hook)")
+        with self._locked():
+            self.stiffness(arm, kp, kd, self.clock.now())
+
+    def estop(self, reason: str) -> None:
+        """E-stop every subsystem (waits longer for the lock than a command: it must land)."""
+        with self._locked(max(1.0, self.lock_timeout_s)):
+            self.supervisor.request_estop(reason, self.clock.now())
+
+    def reset(self, source_name: str) -> None:
+        """Clear the e-stop latch and latched faults: only for an operator source."""
+        self._operator(source_name, "reset")
+        with self._locked():
+            self.supervisor.reset(self.clock.now())
+
+    def enable(self, source_name: str, subsystems: Sequence[str] = ()) -> None:
+        """Enable subsystems (all when empty): only for an operator source."""
+        self._operator(source_name, "enable")
+        with self._locked():
+            now = self.clock.now()
+            names: list[str | None] = list(subsystems) or [None]
+            for name in names:
+                if name is not None and name not in self.supervisor.subsystems():
+                    raise CommandError(name, "subsystem", name, "unknown subsystem (known: "
+                                       f"{', '.join(self.supervisor.subsystems())})")
+                self.supervisor.enable(name, now)
+
+    def now(self) -> float:
+        return self.clock.now()
+
+    def state(self) -> RobotState:
+        """The robot's state: the supervisor's view plus the runtime's measurements."""
+        with self._locked():
+            now = self.clock.now()
+            sup = self.supervisor
+            subs = {}
+            for name in sup.subsystems():
+                faults = sorted({f for fs in sup.device_faults(name).values() for f in fs})
+                subs[name] = SubsystemStatus(state=sup.state(name).value,
+                                             latched=sup.latched_reason(name), faults=faults)
+            measured = self.state_fn()
+            estopped = sup.estop.latched
+            reason = sup.estop.reason if estopped else ""
+        if measured.nav is not None:
+            subs["nav"] = SubsystemStatus(state=measured.nav.status)
+        self._seq += 1
+        return RobotState(stamp_s=now, seq=self._seq, estopped=estopped, estop_reason=reason,
+                          subsystems=subs, lift=measured.lift, base=measured.base,
+                          arms=measured.arms, grippers=measured.grippers, nav=measured.nav)
+
+
+class _Locked:
+    def __init__(self, lock: threading.Lock, timeout_s: float) -> None:
+        self.lock = lock
+        self.timeout_s = timeout_s
+
+    def __enter__(self) -> None:
+        if not self.lock.acquire(timeout=self.timeout_s):
+            raise BusyError(f"the runtime held its lock for more than {self.timeout_s:.3f} s "
+                            "(api.reply_timeout_s): request refused, nothing sent")
+
+    def __exit__(self, *exc: object) -> None:
+        self.lock.release()
+
+
+def measure_lift(driver: Any) -> Any:
+    """The lift's measured state from a ``LiftDriver``'s telemetry (None before any)."""
+    from yor_client.messages import LiftState
+
+    tel = driver.telemetry
+    if tel is None:
+        return None
+    return LiftState(height_m=float(tel.height_m), velocity_mps=float(tel.velocity_mps),
+                     homed=bool(tel.homed), moving=tel.state in ("homing", "moving", "velocity"))

@@ -1,0 +1,881 @@
+"""The robot's wiring and its runtime: every device under one supervisor, each loop at its rate.
+
+**The wiring** (:func:`build_wiring`) is the one place the robot is put together from its
+configuration: the lift's subsystem over its driver, the base's over the swerve driver, both arms'
+(:func:`yor_host.arm.setup.build_arm_parts`), the grippers' when the gripper subsystem exists,
+and ONE supervisor over all of them (:func:`yor_host.safety.session.build_supervisor`: the
+``[safety]`` table, each subsystem at its own control period, one e-stop for all). ``yor
+supervise`` runs it (:class:`RobotRuntime`); the simulator's demos and fault matrices build
+their subsystems through it over their lock-step devices and step the supervisor themselves.
+
+**The runtime** (:class:`RobotRuntime`) opens the devices named by :class:`Endpoints` (the
+configuration's, or a running ``yor sim``'s), and runs one :class:`FixedRateLoop` per rate:
+
+=============  ==========================================  =================================
+loop           period                                      does
+=============  ==========================================  =================================
+``lift``       ``safety.control_period_s`` (50 Hz)         driver I/O, ``step(only="lift")``
+``base``       ``base.control_period_s`` (100 Hz)          ``step(only="base")``, odometry
+``arms``       ``arms.control_period_s`` (200 Hz)          both drivers, both arms' steps
+``grippers``   half the grippers' read period (100 Hz)     when the gripper subsystem exists
+``nav``        ``1 / nav.tracker.rate_hz`` (50 Hz)         tracking -> ``Source.NAVIGATION``
+``costmap``    ``1 / nav.local_map.rate_hz`` (10 Hz)       newest depth frame -> live map
+``mapping``    ``1 / nav.mapping.update_rate_hz`` (5 Hz)   newest depth frame -> voxel map
+=============  ==========================================  =================================
+
+*Threads and the lock.* One thread per loop, and ONE re-entrant lock (:attr:`RobotRuntime.lock`)
+around every use of the supervisor (and of the drivers it steps). Whoever calls the supervisor
+reads the clock *inside* the lock, so the times the supervisor sees never run backwards (it
+refuses a time earlier than the last). Chosen over one control thread stepping every subsystem
+at integer divisors of 200 Hz because the configured periods need not divide each other, each
+loop keeps its own period and overrun statistics, and a device whose I/O is slow (the base's
+start-up verification, a serial write timing out) delays only its own loop's deadlines; the cost
+is one wake-up per loop period (measured in bench/bench_runtime.py). Navigation has a lock of its
+own (:attr:`RobotRuntime.nav_lock`); the two are never held together, so mapping (tens of ms)
+never holds up the supervisor.
+
+*Mapping* runs in this process, on its own 5 Hz thread, fed the newest depth frame (frames
+arriving faster are dropped, never queued): the voxel map, the cost map and the navigator share
+one :class:`~yor_host.nav.stack.NavStack`, and a process of its own would need the map shipped
+over the network interface every update. Its CPU is measured separately in the bench; should it
+move (to the Jetson), its inputs and output are already the two methods below and the cost map.
+
+*Devices that are missing or drop out.* The lift's driver reopens its port by itself; the CAN
+buses are :class:`~yor_host.runtime.devices.ReconnectingBus` es. A subsystem whose device is
+absent gets no feedback: it cannot be enabled, and an enabled one is stopped and latched by the
+feedback watchdog; the other subsystems run on. When the device is back with fresh feedback, a
+fault latched by the dropout (stale feedback, a restart while enabled) is cleared for that
+subsystem alone (:meth:`~yor_host.safety.supervisor.Supervisor.reset_subsystem`): it comes back
+DISABLED, never moving, and needs an enable. The base is verified again after every reconnect,
+and every ``VERIFY_RETRY_S`` while its verification fails (it stays disabled meanwhile).
+
+*Inputs from the network interface* (another part of the runtime delivers them):
+:meth:`RobotRuntime.feed_slam` (the SLAM pose) and :meth:`RobotRuntime.feed_cloud` (a depth
+cloud); :meth:`RobotRuntime.navigate_to` / :meth:`RobotRuntime.cancel_navigation` for goals.
+
+**state()** — what the state stream publishes; a plain, JSON-ready dict. Keys (stable):
+
+- ``t_s``: the runtime clock's time of the snapshot; ``estop``: ``{"latched", "reason",
+  "inputs"}``.
+- every subsystem ``lift``, ``base``, ``arm_left``, ``arm_right`` (and ``gripper_left``,
+  ``gripper_right`` when wired) has: ``state`` (``disabled`` / ``enabled`` / ``fault`` /
+  ``estopped``), ``latched`` (the latched fault's reason, ``""`` when none), ``device_faults``
+  (device -> faults and notices of its last feedback), ``feedback_age_s`` (the stalest device,
+  ``null`` before any), ``device`` (``{"present": bool, "error": str}``), plus:
+- ``lift``: ``height_m``, ``velocity_mps``, ``homed``, ``lift_state`` (the firmware's), all
+  ``null`` without telemetry.
+- ``base``: ``odometry`` and ``fused_pose`` (``{"x_m", "y_m", "theta_rad"}``; the fused pose is
+  the navigation's estimate, ``null`` without navigation), ``verified``,
+  ``verification_problem``, ``last_output`` (``{"vx_mps", "vy_mps", "omega_radps"}``).
+- ``arm_*``: ``q_rad``, ``qd_radps``, ``current_a`` (measured), ``tau_nm`` (the MIT law's torque
+  at the measured state, ``null`` before a command), ``ee_pose`` (``{"position_m": [x, y, z],
+  "quat_wxyz": [...]}`` relative to the top of the lift; ``null`` until measured), ``enabled``
+  (all motors), ``park_phase``.
+- ``gripper_*``: ``position_rad`` (jaw servo shaft), ``effort_ma`` (its measured current: the
+  grip force), ``goal_position_rad``, ``gripping`` (an object held); ``null`` before a read.
+- ``nav``: ``configured``; when configured ``phase``, ``goal`` (pose or ``null``),
+  ``stop_reason``, ``plans``, ``map_updates``, ``cost_updates``, ``slam_ok``.
+- ``loops``: loop name -> ``{"iterations", "overruns", "period_p99_s", "step_p99_s",
+  "errors"}``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import logging
+import math
+import sys
+import threading
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from types import TracebackType
+from typing import Any
+
+import can
+import numpy as np
+import numpy.typing as npt
+
+from yor_host.arm.model import YorModel
+from yor_host.arm.setup import SIDES, ArmParts, build_arm_parts
+from yor_host.commands import Source
+from yor_host.config import JointLimits, RobotConfig
+from yor_host.core.clock import Clock, RealClock
+from yor_host.hal.lift import LiftDriver
+from yor_host.kinematics.se2 import SE2
+from yor_host.runtime.devices import ReconnectingBus
+from yor_host.runtime.endpoints import Endpoints
+from yor_host.runtime.loop import FixedRateLoop
+from yor_host.safety.arm import ArmSubsystem
+from yor_host.safety.base import BaseDriver, BaseSubsystem
+from yor_host.safety.lift import LiftSubsystem
+from yor_host.safety.session import build_supervisor, lift_subsystem
+from yor_host.safety.supervisor import State, Subsystem, Supervisor, SupervisorError
+
+log = logging.getLogger(__name__)
+
+GRIPPER_MODULE = "yor_host.safety.gripper"
+STOP_FLUSH_S = 0.3  # stop(): keep sending every stop this long after the loops ended
+# A device counts as absent (reported, retried) after this long without feedback; the
+# supervisor's feedback watchdogs (tens of ms) stop and latch an enabled subsystem long before.
+PRESENCE_TIMEOUT_S = 0.5
+GRIPPER_RETRY_S = 1.0  # a gripper that does not answer: connect tried again this often
+SWITCH_INTERVAL_S = 0.0005  # the interpreter's thread switch interval while the runtime runs
+VERIFY_RETRY_S = 5.0  # a base whose verification failed (no reply, a wrong ID): verified again
+_DROPOUT_LATCHES = ("feedback stale", "restarted while enabled")
+
+
+# -- the wiring ----------------------------------------------------------------------------------
+class OffLockIO:
+    """A subsystem whose device I/O is slow, with that I/O moved off the supervisor's lock.
+
+    The grippers' Dynamixel transactions take milliseconds each (the SDK waits for each reply);
+    done inside ``Supervisor.step`` they would hold the runtime's one lock and the arms' 200 Hz
+    loop with it. Wrapped, the supervisor still decides everything under the lock (checks,
+    limits, arbitration, watchdogs, the stop); what it decides is recorded, and :meth:`service`,
+    on the subsystem's own loop thread and outside the lock, carries the latest decision to the
+    inner subsystem (its ``send`` / ``send_stop`` / ``clear_faults``) and collects its feedback
+    for the next step. A decision reaches the device within one period of that loop; feedback
+    keeps its read time as its arrival (the supervisor judges its age from then).
+    """
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.name: str = inner.name
+        self.devices: tuple[str, ...] = tuple(inner.devices)
+        self.feedback_timeout_s: float = inner.feedback_timeout_s
+        self._io = threading.Lock()
+        self._decision: tuple[str, Any, bool] | None = None
+        self._clear = False
+        self._samples: list[Any] = []
+
+    def __getattr__(self, name: str) -> Any:  # state, errors, driver, poll_period_s, ...
+        return getattr(self.inner, name)
+
+    # Subsystem protocol (under the supervisor's lock): no device I/O here.
+    def check(self, command: Any) -> None:
+        self.inner.check(command)
+
+    def limit(self, command: Any, now_s: float, dt_s: float, from_rest: bool,
+              source: Source) -> tuple[Any, list[Any]]:
+        out: tuple[Any, list[Any]] = self.inner.limit(command, now_s, dt_s, from_rest, source)
+        return out
+
+    def stop_command(self) -> Any:
+        return self.inner.stop_command()
+
+    def send(self, command: Any, now_s: float) -> None:
+        with self._io:
+            self._decision = ("send", command, False)
+
+    def send_stop(self, now_s: float, hard: bool = False) -> Any:
+        with self._io:
+            self._decision = ("stop", None, hard)
+        return self.inner.stop_command()
+
+    def poll_feedback(self, now_s: float) -> list[Any]:
+        with self._io:
+            out, self._samples = self._samples, []
+        return out
+
+    def clear_faults(self, now_s: float) -> None:
+        with self._io:
+            self._clear = True
+
+    def enable_blocker(self) -> str:
+        blocker: str = self.inner.enable_blocker()
+        return blocker
+
+    # The subsystem's own thread, outside the supervisor's lock.
+    def service(self, now_s: float) -> None:
+        with self._io:
+            decision, clear = self._decision, self._clear
+            self._clear = False
+        if clear:
+            self.inner.clear_faults(now_s)
+        if decision is not None:
+            kind, command, hard = decision
+            if kind == "send":
+                self.inner.send(command, now_s)
+            else:
+                self.inner.send_stop(now_s, hard)
+        samples = list(self.inner.poll_feedback(now_s))
+        if samples:
+            with self._io:
+                self._samples.extend(samples)
+
+
+def lift_height_of(driver: LiftDriver | None) -> Callable[[], float | None]:
+    """The lift's measured shoulder height (None until homed): the base's height-dependent cap."""
+    def height() -> float | None:
+        tel = driver.telemetry if driver is not None else None
+        return tel.height_m if tel is not None and tel.homed else None
+    return height
+
+
+def lift_travel_of(cfg: RobotConfig, driver: LiftDriver | None) -> Callable[[], float]:
+    """The lift's travel above its bottom for the arms' collision checks; 0 (the bottom, where
+    the arms come closest to the base) while unknown."""
+    height = lift_height_of(driver)
+
+    def travel() -> float:
+        h = height()
+        return 0.0 if h is None else max(0.0, h - cfg.lift.shoulder_height_min_m)
+    return travel
+
+
+@dataclass
+class RobotWiring:
+    """Drivers, subsystems and the one supervisor over them (see the module docstring)."""
+
+    cfg: RobotConfig
+    supervisor: Supervisor
+    lift_driver: LiftDriver | None = None
+    lift: LiftSubsystem | None = None
+    base_driver: BaseDriver | None = None
+    base: BaseSubsystem | None = None
+    arm_drivers: dict[str, Any] = field(default_factory=dict)  # side -> PiperDriver
+    arms: dict[str, ArmSubsystem] = field(default_factory=dict)  # side -> subsystem
+    arm_limits: JointLimits | None = None
+    arm_model: YorModel | None = None
+    grippers: dict[str, Any] = field(default_factory=dict)  # side -> gripper subsystem
+    gripper_bus: Any = None  # yor_host.hal.gripper.GripperBus (both grippers' U2D2)
+    gripper_note: str = ""
+
+    @property
+    def subsystems(self) -> list[Subsystem]:
+        out: list[Subsystem] = []
+        if self.lift is not None:
+            out.append(self.lift)
+        if self.base is not None:
+            out.append(self.base)
+        out += [self.arms[s] for s in SIDES if s in self.arms]
+        out += [self.grippers[s] for s in SIDES if s in self.grippers]
+        return out
+
+
+def gripper_builder() -> tuple[Callable[..., Any] | None, str]:
+    """The gripper subsystems' builder when :mod:`yor_host.safety.gripper` exists (and says why
+    not otherwise): ``build_grippers(arms, port, clock=...) -> (bus, {"gripper_left": sub,
+    "gripper_right": sub})``."""
+    if importlib.util.find_spec(GRIPPER_MODULE) is None:
+        return None, f"{GRIPPER_MODULE} not present: grippers not supervised"
+    mod = importlib.import_module(GRIPPER_MODULE)
+    fn = getattr(mod, "build_grippers", None)
+    if not callable(fn):
+        return None, f"{GRIPPER_MODULE} has no build_grippers(cfg, port): grippers not wired"
+    return fn, ""
+
+
+def build_wiring(cfg: RobotConfig, *, lift_driver: LiftDriver | None = None,
+                 base_driver: BaseDriver | None = None,
+                 arm_buses: Mapping[str, can.BusABC] | None = None,
+                 arm_model: YorModel | None = None, arm_limits: JointLimits | None = None,
+                 lift_height_m: Callable[[], float | None] | None = None,
+                 lift_travel_m: Callable[[], float] | None = None,
+                 gripper_port: str | None = None,
+                 gripper_clock: Callable[[], float] | None = None,
+                 grippers_off_lock: bool = False) -> RobotWiring:
+    """The robot's subsystems over the given drivers / buses (absent ones are left out) and ONE
+    supervisor over all of them. ``lift_height_m`` / ``lift_travel_m`` default to the lift
+    driver's measurement (the base's cap and the arms' collision checks follow the lift)."""
+    lift = lift_subsystem(cfg, lift_driver) if lift_driver is not None else None
+    height = lift_height_m or lift_height_of(lift_driver)
+    travel = lift_travel_m or lift_travel_of(cfg, lift_driver)
+    base = (BaseSubsystem(cfg.base, base_driver, height, (cfg.lift.shoulder_height_min_m,
+                                                          cfg.lift.shoulder_height_max_m))
+            if base_driver is not None else None)
+    parts: ArmParts | None = None
+    model = None
+    if arm_buses:
+        model = arm_model or YorModel.load(collision_margin_m=cfg.arms.self_collision_margin_m)
+        parts = build_arm_parts(cfg.arms, model, arm_buses, travel, arm_limits)
+    grippers: dict[str, Any] = {}
+    gbus = None
+    note = ""
+    if gripper_port is not None:
+        fn, note = gripper_builder()
+        if fn is not None:
+            gbus, subs = fn(cfg.arms, gripper_port, clock=gripper_clock)
+            grippers = {name.removeprefix("gripper_"): OffLockIO(sub) if grippers_off_lock
+                        else sub for name, sub in subs.items()}
+    wiring = RobotWiring(cfg, build_supervisor(cfg, []), lift_driver, lift, base_driver, base,
+                         dict(parts.drivers) if parts else {}, dict(parts.subs) if parts else {},
+                         parts.limits if parts else None, model, grippers, gbus, note)
+    wiring.supervisor = build_supervisor(cfg, wiring.subsystems)
+    return wiring
+
+
+# -- the runtime ---------------------------------------------------------------------------------
+@dataclass
+class NavSetup:
+    """Where the navigation's grid lies (the NavStack needs a fixed grid), and the start pose."""
+
+    geometry: Any  # yor_host.nav.planner.GridGeometry
+    shape: tuple[int, int]
+    initial: SE2 = field(default_factory=SE2)
+
+
+@dataclass
+class _Device:
+    present: bool = False
+    error: str = "not connected yet"
+    lost_at_s: float | None = None
+    dropped: bool = False  # lost since it was last present: a dropout latch may be cleared
+
+
+def _pose(p: SE2 | None) -> dict[str, float] | None:
+    return None if p is None else {"x_m": p.x, "y_m": p.y, "theta_rad": p.theta}
+
+
+def _floats(v: Iterable[float]) -> list[float | None]:
+    return [float(x) if math.isfinite(x) else None for x in v]
+
+
+class RobotRuntime:
+    """The robot's runtime process (see the module docstring).
+
+    ``endpoints`` default to the configuration's. For tests and the simulator the devices may be
+    given directly: ``lift_transport`` (a callable opening the lift's link, e.g. a lock-step
+    pty end), ``can_buses`` ("base" / "left" / "right" -> an open bus, used as is).
+    ``subsystems`` limits what is opened (default every configured one). ``nav``: the grid for
+    the NavStack; None: no navigation.
+    """
+
+    def __init__(self, cfg: RobotConfig, *, clock: Clock | None = None,
+                 endpoints: Endpoints | None = None, nav: NavSetup | None = None,
+                 subsystems: Sequence[str] = ("lift", "base", "arm_left", "arm_right",
+                                              "grippers"),
+                 lift_transport: Callable[[], Any] | None = None,
+                 can_buses: Mapping[str, can.BusABC] | None = None,
+                 verify_base: bool = True, bus_retry_s: float = 0.5,
+                 bus_silence_s: float = 1.0,
+                 say: Callable[[str], None] = lambda _s: None) -> None:
+        from yor_host.hal.swerve import SwerveDriver
+        from yor_host.hal.swerve_config import load_swerve_config
+
+        self.cfg = cfg
+        self.clock: Clock = clock or RealClock()
+        self.endpoints = endpoints or Endpoints.from_config(cfg)
+        self.say = say
+        self.lock = threading.RLock()
+        self.nav_lock = threading.Lock()
+        self.events: list[tuple[float, str, str]] = []
+        self._owned_buses: list[can.BusABC] = []
+        self._buses: dict[str, can.BusABC] = {}
+        ep = self.endpoints
+        given = dict(can_buses or {})
+
+        def bus(name: str, url: str | None) -> can.BusABC | None:
+            if name in given:
+                return given[name]
+            if url is None:
+                return None
+            b = ReconnectingBus(url, retry_s=bus_retry_s, silence_s=bus_silence_s)
+            self._owned_buses.append(b)
+            return b
+
+        lift_driver = None
+        if "lift" in subsystems and (ep.lift_port is not None or lift_transport is not None):
+            lcfg = cfg.lift if ep.lift_port is None else _with_port(cfg, ep.lift_port)
+            lift_driver = LiftDriver(lcfg, open_transport=lift_transport)
+        self.swerve_cfg = load_swerve_config()
+        base_driver = None
+        if "base" in subsystems and (b := bus("base", ep.base_bus)) is not None:
+            self._buses["base"] = b
+            base_driver = SwerveDriver(b, self.swerve_cfg,
+                                       feedback_timeout_s=cfg.base.feedback_timeout_s,
+                                       control_period_s=cfg.base.control_period_s)
+        arm_buses: dict[str, can.BusABC] = {}
+        for side in SIDES:
+            if f"arm_{side}" in subsystems and (
+                    b := bus(side, ep.arm_buses.get(side))) is not None:
+                arm_buses[side] = b
+                self._buses[side] = b
+        self.wiring = build_wiring(
+            cfg, lift_driver=lift_driver, base_driver=base_driver, arm_buses=arm_buses or None,
+            gripper_port=ep.gripper_port if "grippers" in subsystems else None,
+            gripper_clock=self.clock.now, grippers_off_lock=True)
+        self._gripper_retry_at: dict[str, float] = {}
+        self.supervisor = self.wiring.supervisor
+        self.verify_base = verify_base
+        self._base_verified_connects = -1
+        self._base_verify_retry_at = -math.inf
+        self._devices = {name: _Device() for name in self.supervisor.subsystems()}
+        self._odometry: Any = None
+        self.odometry_pose = SE2()
+        self.nav_stack: Any = None
+        if nav is not None:
+            from yor_host.nav.stack import NavStack
+
+            self.nav_stack = NavStack(cfg.nav, nav.geometry, nav.shape, nav.initial,
+                                      self.clock.now(), clock=self.clock.now)
+        self._cloud: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float] | None = None
+        self._cloud_seq = 0
+        self._cloud_done = {"costmap": 0, "mapping": 0}
+        self.loops = self._make_loops()
+        self._started = False
+        self._stopped = False
+        self._switch_interval: float | None = None
+        if self.wiring.gripper_note:
+            self._event("grippers", self.wiring.gripper_note)
+
+    # -- context manager -----------------------------------------------------------------------
+    def __enter__(self) -> RobotRuntime:
+        self.start()
+        return self
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop()
+
+    # -- time and the supervisor ---------------------------------------------------------------
+    @contextmanager
+    def locked(self) -> Iterator[float]:
+        """``with rt.locked() as now:`` — the lock held and the time read inside it (use it for
+        every supervisor call: the supervisor refuses a time earlier than the last)."""
+        with self.lock:
+            yield self.clock.now()
+
+    def submit(self, source: Source, subsystem: str, command: Any,
+               stamp_s: float | None = None) -> None:
+        with self.locked() as now:
+            self.supervisor.submit(source, subsystem, command, now, stamp_s)
+
+    def enable(self, name: str | None = None, bring_up_timeout_s: float = 1.0) -> None:
+        """Enable one subsystem (or all) in the supervisor; an arm whose motors are off is
+        brought up first (MIT mode, motors on: it holds where it is, as ``yor arms park``
+        does), waiting up to ``bring_up_timeout_s`` for its enabled bits. The loops must run."""
+        names = [name] if name is not None else self.supervisor.subsystems()
+        sides = [n[4:] for n in names if n.startswith("arm_") and n[4:] in self.wiring.arms]
+        self.bring_up_arms(sides, bring_up_timeout_s)
+        with self.locked() as now:
+            self.supervisor.enable(name, now)
+
+    def bring_up_arms(self, sides: Sequence[str], timeout_s: float = 1.0) -> bool:
+        """MIT mode and motors on for ``sides`` not all enabled; True once all report enabled."""
+        drivers = self.wiring.arm_drivers
+        todo = [s for s in sides if not drivers[s].state.all_enabled]
+        if not todo:
+            return True
+        with self.locked() as now:
+            for s in todo:
+                drivers[s].set_mode_mit(now)
+                drivers[s].enable(now)
+        end = self.clock.now() + timeout_s
+        while self.clock.now() < end:
+            if all(drivers[s].state.all_enabled for s in todo):
+                return True
+            self.clock.sleep(0.01)
+        return all(drivers[s].state.all_enabled for s in todo)
+
+    def disable(self, name: str | None = None) -> None:
+        with self.locked() as now:
+            self.supervisor.disable(name, now)
+
+    def request_estop(self, why: str) -> None:
+        with self.locked() as now:
+            self.supervisor.request_estop(why, now)
+
+    def reset(self) -> None:
+        with self.locked() as now:
+            self.supervisor.reset(now)
+
+    def _event(self, name: str, text: str) -> None:
+        t = self.clock.now()
+        self.events.append((t, name, text))
+        del self.events[:-1000]
+        log.warning("%s: %s", name, text)
+        self.say(f"{name}: {text}")
+
+    # -- loops ---------------------------------------------------------------------------------
+    def _make_loops(self) -> list[FixedRateLoop]:
+        cfg = self.cfg
+        w = self.wiring
+        loops: list[FixedRateLoop] = []
+
+        def add(name: str, period: float, step: Callable[[float], None]) -> None:
+            # Deadlines on the wall clock; every step reads ``self.clock`` inside the lock.
+            loops.append(FixedRateLoop(name, period, step, on_error=self._loop_error))
+
+        if w.lift is not None:
+            add("lift", cfg.safety.control_period_s, self._step_lift)
+        if w.base is not None:
+            add("base", cfg.base.control_period_s, self._step_base)
+        if w.arms:
+            add("arms", cfg.arms.control_period_s, self._step_arms)
+        if w.grippers:
+            # Twice the grippers' read rate: each read (which also feeds the servos' Bus
+            # Watchdog) happens on time, not one loop period late.
+            poll = min(sub.poll_period_s for sub in w.grippers.values())
+            add("grippers", poll / 2.0, self._step_grippers)
+        if self.nav_stack is not None:
+            add("nav", 1.0 / cfg.nav.tracker.rate_hz, self._step_nav)
+            add("costmap", 1.0 / cfg.nav.local_map.rate_hz, self._step_costmap)
+            add("mapping", 1.0 / cfg.nav.mapping.update_rate_hz, self._step_mapping)
+        return loops
+
+    def _loop_error(self, exc: BaseException) -> None:
+        # A control loop that failed once is not trusted to carry on: software e-stop.
+        with self.locked() as now:
+            self.supervisor.request_estop(f"control loop error: {type(exc).__name__}: {exc}",
+                                          now)
+
+    def _device_seen(self, name: str, present: bool, error: str, now: float) -> None:
+        d = self._devices[name]
+        if present and not d.present:
+            d.present, d.error = True, ""
+            self._event(name, "device connected" if d.lost_at_s is None else
+                        f"device back after {now - d.lost_at_s:.1f} s: stays DISABLED until "
+                        "enabled")
+        elif not present and d.present:
+            d.present, d.error, d.lost_at_s, d.dropped = False, error, now, True
+            self._event(name, f"device lost ({error}); retrying, the other subsystems run on")
+        elif not present:
+            d.error = error
+        if present and d.dropped:
+            self._clear_dropout(name, now)
+
+    def _clear_dropout(self, name: str, now: float) -> None:
+        sup = self.supervisor
+        st = sup.state(name)
+        if st is State.ESTOPPED:
+            return
+        if st is State.FAULT and any(k in sup.latched_reason(name) for k in _DROPOUT_LATCHES):
+            try:
+                sup.reset_subsystem(name, now)
+            except SupervisorError:
+                return  # feedback not fresh yet: next step
+            self._event(name, "the fault from its dropout is cleared: DISABLED, enable to use")
+        if st in (State.DISABLED, State.ENABLED) or sup.state(name) is State.DISABLED:
+            self._devices[name].dropped = False
+
+    def _step_lift(self, _t: float) -> None:
+        drv = self.wiring.lift_driver
+        assert drv is not None
+        with self.locked() as now:
+            drv.service(now)
+            self.supervisor.step(now, only="lift")
+            self._device_seen("lift", drv.telemetry is not None
+                              and drv.telemetry_age_s(now) <= PRESENCE_TIMEOUT_S,
+                              drv.last_error or "no telemetry", now)
+
+    def _step_base(self, _t: float) -> None:
+        from yor_host.hal import swerve_tools
+        from yor_host.hal.swerve import SwerveDriver
+        from yor_host.kinematics.odometry import SwerveOdometry
+
+        base = self.wiring.base
+        drv = self.wiring.base_driver
+        assert base is not None and isinstance(drv, SwerveDriver)
+        bus = self._buses.get("base")
+        connects = bus.connects if isinstance(bus, ReconnectingBus) else 0
+        connected = bus.connected if isinstance(bus, ReconnectingBus) else True
+        retry = (base.verification_problem != "" and self._base_verified_connects == connects
+                 and self.clock.now() >= self._base_verify_retry_at)
+        if self.verify_base and connected and (connects != self._base_verified_connects
+                                               or retry):
+            # (Re)connected: verify the eight controllers before the base may be enabled. This
+            # loop alone waits (up to 2 s); the base is not stepped meanwhile and is not enabled.
+            base.mark_verified(False, "controllers being verified after (re)connecting")
+            report = swerve_tools.verify(drv.sparks, self.swerve_cfg, timeout_s=2.0,
+                                         clock=self.clock)
+            with self.lock:
+                base.mark_verified(report.ok, "; ".join(report.problems))
+            self._base_verified_connects = connects
+            self._base_verify_retry_at = self.clock.now() + VERIFY_RETRY_S
+            self._event("base", "controllers verified" if report.ok else
+                        "verification FAILED, the base stays disabled: "
+                        + "; ".join(report.problems))
+        elif not self.verify_base and base.verification_problem.startswith("controllers not"):
+            base.mark_verified(True)
+        delta = None
+        with self.locked() as now:
+            self.supervisor.step(now, only="base")
+            fresh = self.supervisor.feedback_age_s("base", now)
+            present = connected and all(a <= PRESENCE_TIMEOUT_S for a in fresh.values())
+            self._device_seen("base", present, getattr(bus, "last_error", "") or
+                              "no fresh status from every controller", now)
+            positions = drv.module_positions()
+            if positions is not None:
+                if self._odometry is None:
+                    self._odometry = SwerveOdometry(drv.kinematics, positions, self.odometry_pose)
+                else:
+                    before = self._odometry.pose
+                    self.odometry_pose = self._odometry.update(positions)
+                    delta = before.inverse().compose(self.odometry_pose)
+        if delta is not None and self.nav_stack is not None:
+            with self.nav_lock:
+                self.nav_stack.on_odometry(delta, now)
+
+    def _step_arms(self, _t: float) -> None:
+        w = self.wiring
+        with self.locked() as now:
+            for d in w.arm_drivers.values():
+                d.service(now)
+            for side in w.arms:
+                self.supervisor.step(now, only=f"arm_{side}")
+            for side in w.arm_drivers:
+                bus = self._buses.get(side)
+                connected = bus.connected if isinstance(bus, ReconnectingBus) else True
+                age = self.supervisor.feedback_age_s(f"arm_{side}", now)
+                fresh = all(a <= PRESENCE_TIMEOUT_S for a in age.values())
+                self._device_seen(f"arm_{side}", connected and fresh,
+                                  getattr(bus, "last_error", "") or "no fresh joint feedback", now)
+
+    def _step_grippers(self, _t: float) -> None:
+        from yor_host.core.errors import YorError
+
+        for side, sub in self.wiring.grippers.items():
+            name = f"gripper_{side}"
+            drv = sub.driver
+            t = self.clock.now()
+            if not drv.connected and t >= self._gripper_retry_at.get(side, -math.inf):
+                # Connect (ping, configure, torque on at the present position: no motion)
+                # outside the supervisor's lock; only this loop touches the grippers' bus.
+                self._gripper_retry_at[side] = t + GRIPPER_RETRY_S
+                try:
+                    drv.connect()
+                except YorError as e:
+                    self._devices[name].error = str(e)
+            # Its I/O (the reads feed its Bus Watchdog) right after a connect, before the other
+            # gripper's connect takes the shared bus; then the supervisor's step, under the lock.
+            sub.service(self.clock.now())
+            with self.locked() as now:
+                self.supervisor.step(now, only=name)
+                age = self.supervisor.feedback_age_s(name, now)
+                fresh = all(a <= PRESENCE_TIMEOUT_S for a in age.values())
+                self._device_seen(name, drv.connected and fresh,
+                                  (sub.errors[-1] if sub.errors else "") or
+                                  self._devices[name].error or "no fresh state", now)
+
+    def _step_nav(self, _t: float) -> None:
+        from yor_host.nav.navigator import NavPhase
+
+        stack = self.nav_stack
+        with self.nav_lock:
+            cmd = stack.step(self.clock.now())
+            active = stack.navigator.phase in (NavPhase.FOLLOWING, NavPhase.DOCKING,
+                                               NavPhase.WAITING_FOR_MAP)
+        if active and self.wiring.base is not None:
+            with self.locked() as now:
+                self.supervisor.submit(Source.NAVIGATION, "base", cmd, now)
+
+    def _take_cloud(self, who: str) -> tuple[Any, Any, float] | None:
+        cloud = self._cloud
+        if cloud is None or self._cloud_done[who] == self._cloud_seq:
+            return None
+        self._cloud_done[who] = self._cloud_seq
+        return cloud
+
+    def _step_costmap(self, _t: float) -> None:
+        cloud = self._take_cloud("costmap")
+        if cloud is None:
+            return
+        stack = self.nav_stack
+        with self.nav_lock:
+            mapping, stack.mapping = stack.mapping, False  # the mapping loop does that part
+            try:
+                stack.on_cloud(*cloud)
+            finally:
+                stack.mapping = mapping
+
+    def _step_mapping(self, _t: float) -> None:
+        stack = self.nav_stack
+        if not stack.mapping:
+            return
+        cloud = self._take_cloud("mapping")
+        if cloud is None:
+            return
+        pts, base_t_camera, stamp = cloud
+        with self.nav_lock:
+            res = stack.voxels.integrate(pts, stack.world_t_camera(base_t_camera),
+                                         stack.slam_ok, stamp)
+            if res.accepted:
+                stack.map_updates += 1
+                stack.rebuild_global()
+
+    # -- navigation inputs ---------------------------------------------------------------------
+    def feed_slam(self, pose: SE2, stamp: float, ok: bool = True,
+                  loop_closure: bool = False) -> str:
+        """One SLAM pose (its stamp on the runtime clock); the fusion's verdict, or "no
+        navigation" when none is configured."""
+        if self.nav_stack is None:
+            return "no navigation"
+        with self.nav_lock:
+            verdict: str = self.nav_stack.on_slam(pose, stamp, ok, loop_closure)
+            return verdict
+
+    def feed_cloud(self, points_camera: npt.ArrayLike, base_t_camera: npt.ArrayLike,
+                   stamp: float) -> None:
+        """The newest depth cloud (camera frame) with the camera's pose on the base; the cost
+        map (10 Hz) and mapping (5 Hz) loops take the newest one when they run."""
+        self._cloud = (np.asarray(points_camera, dtype=np.float64),
+                       np.asarray(base_t_camera, dtype=np.float64), float(stamp))
+        self._cloud_seq += 1
+
+    def navigate_to(self, goal: SE2, dock: bool = False, name: str = "") -> None:
+        if self.nav_stack is None:
+            raise SupervisorError("navigate_to refused: no navigation configured in this runtime")
+        with self.nav_lock:
+            self.nav_stack.navigator.set_goal(goal, dock=dock, name=name)
+
+    def cancel_navigation(self) -> None:
+        if self.nav_stack is not None:
+            with self.nav_lock:
+                self.nav_stack.navigator.cancel()
+
+    # -- start / stop --------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start every loop. Also shortens the interpreter's thread switch interval (process
+        wide) to ``SWITCH_INTERVAL_S``: a thread busy in Python code (mapping, the Dynamixel
+        SDK waiting for a reply) then hands the GIL over within 0.5 ms, not the default 5 ms,
+        one whole period of the arms' loop."""
+        if self._started:
+            return
+        self._started = True
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        for loop in self.loops:
+            loop.start()
+
+    def buses_waiting(self, timeout_s: float) -> dict[str, str]:
+        """Wait up to ``timeout_s`` for the CAN buses to open; subsystem -> why, for those still
+        not open (they keep being retried)."""
+        out: dict[str, str] = {}
+        for key, b in self._buses.items():
+            if isinstance(b, ReconnectingBus) and not b.wait_connected(timeout_s):
+                out["base" if key == "base" else f"arm_{key}"] = b.last_error
+                timeout_s = 0.0  # waited once already
+        return out
+
+    def stop(self) -> bool:
+        """End the loops and leave every device in its stop: every subsystem disabled, the stops
+        sent for ``STOP_FLUSH_S`` (the base decelerates, the lift stops, the arms hold), the
+        lift's STOP last, then the devices closed. False when a loop did not end (a step stuck in
+        a driver: nothing more is sent from here; each device's own watchdog stops it)."""
+        if self._stopped:
+            return True
+        self._stopped = True
+        ended = all(loop.stop(timeout=3.0) for loop in self.loops)
+        w = self.wiring
+        if ended:
+            with self.locked() as now:
+                self.supervisor.disable(None, now)
+            end = self.clock.now() + STOP_FLUSH_S
+            while self.clock.now() < end:
+                with self.locked() as now:
+                    if w.lift_driver is not None:
+                        w.lift_driver.service(now)
+                    for d in w.arm_drivers.values():
+                        d.service(now)
+                    self.supervisor.step(now)
+                for g in w.grippers.values():
+                    g.service(self.clock.now())
+                self.clock.sleep(min(self.cfg.arms.control_period_s if w.arms else 0.01, 0.01))
+            if w.lift_driver is not None:
+                w.lift_driver.stop(self.clock.now())
+                w.lift_driver.close()
+            for sub in w.grippers.values():
+                sub.driver.disconnect()  # torque stays on: the jaw keeps its hold
+        for b in self._owned_buses:
+            b.shutdown()
+        if self._switch_interval is not None:
+            sys.setswitchinterval(self._switch_interval)  # as it was before start()
+        return ended
+
+    # -- state ---------------------------------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        """A snapshot for the state stream; see the module docstring for the keys."""
+        with self.locked() as now:
+            out: dict[str, Any] = {"t_s": now, "estop": {
+                "latched": self.supervisor.estop.latched, "reason": self.supervisor.estop.reason,
+                "inputs": {k: v for k, v in self.supervisor.estop.inputs.items()}}}
+            for name in self.supervisor.subsystems():
+                out[name] = self._common(name, now)
+            w = self.wiring
+            if w.lift is not None and w.lift_driver is not None:
+                tel = w.lift_driver.telemetry
+                out["lift"].update({
+                    "height_m": tel.height_m if tel is not None else None,
+                    "velocity_mps": tel.velocity_mps if tel is not None else None,
+                    "homed": tel.homed if tel is not None else None,
+                    "lift_state": tel.state if tel is not None else None})
+            if w.base is not None:
+                last = w.base.last_output
+                out["base"].update({
+                    "odometry": _pose(self.odometry_pose), "fused_pose": None,
+                    "verified": not w.base.verification_problem,
+                    "verification_problem": w.base.verification_problem,
+                    "last_output": {"vx_mps": last.vx_mps, "vy_mps": last.vy_mps,
+                                    "omega_radps": last.omega_radps}})
+            for side, sub in w.arms.items():
+                out[f"arm_{side}"].update(self._arm_state(side, sub))
+            for side, sub in w.grippers.items():
+                gs = sub.state
+                out[f"gripper_{side}"].update({
+                    "position_rad": gs.position_rad if gs is not None else None,
+                    "effort_ma": gs.current_ma if gs is not None else None,
+                    "goal_position_rad": gs.goal_position_rad if gs is not None else None,
+                    "gripping": gs.gripping if gs is not None else None})
+            out["loops"] = {loop.name: {k: v for k, v in loop.stats().to_dict().items()
+                                        if k in ("iterations", "overruns", "period_p99_s",
+                                                 "step_p99_s", "errors")}
+                            for loop in self.loops}
+        out["nav"] = self._nav_state()
+        if self.nav_stack is not None and "base" in out:
+            out["base"]["fused_pose"] = _pose(self.nav_stack.pose)
+        return out
+
+    def _common(self, name: str, now: float) -> dict[str, Any]:
+        sup = self.supervisor
+        ages = [a for a in sup.feedback_age_s(name, now).values()]
+        worst = max(ages) if ages else math.inf
+        d = self._devices[name]
+        return {"state": sup.state(name).value, "latched": sup.latched_reason(name),
+                "device_faults": {k: list(v) for k, v in sup.device_faults(name).items()},
+                "feedback_age_s": worst if math.isfinite(worst) else None,
+                "device": {"present": d.present, "error": d.error}}
+
+    def _arm_state(self, side: str, sub: ArmSubsystem) -> dict[str, Any]:
+        st = sub.driver.state
+        q = np.asarray(st.q, dtype=float)
+        qd = np.asarray(st.qd, dtype=float)
+        tau = None
+        mit = getattr(sub, "last_mit", None)
+        if mit is not None and np.all(np.isfinite(q)) and np.all(np.isfinite(qd)):
+            t = (np.asarray(mit.kp) * (np.asarray(mit.q_ref) - q)
+                 + np.asarray(mit.kd) * (np.asarray(mit.qd_ref) - qd) + np.asarray(mit.tau_ff))
+            tau = _floats(t)
+        ee = None
+        model = self.wiring.arm_model
+        if model is not None and np.all(np.isfinite(q)):
+            pos, quat = model.ee_pose(side, q, sub.lift_travel_m())  # type: ignore[arg-type]
+            ee = {"position_m": _floats(pos), "quat_wxyz": _floats(quat)}
+        return {"q_rad": _floats(st.q), "qd_radps": _floats(st.qd),
+                "current_a": _floats(st.current), "tau_nm": tau, "ee_pose": ee,
+                "enabled": st.all_enabled, "park_phase": sub.park_phase}
+
+    def _nav_state(self) -> dict[str, Any]:
+        stack = self.nav_stack
+        if stack is None:
+            return {"configured": False}
+        with self.nav_lock:
+            status = stack.navigator.status()
+            goal = status.goal
+            return {"configured": True, "phase": status.phase.value,
+                    "goal": None if goal is None else {**(_pose(goal.pose) or {}),
+                                                       "dock": goal.dock, "name": goal.name},
+                    "stop_reason": status.stop_reason, "plans": status.plans,
+                    "map_updates": stack.map_updates, "cost_updates": stack.cost_updates,
+                    "slam_ok": stack.slam_ok}
+
+    def loop_stats(self) -> dict[str, dict[str, object]]:
+        return {loop.name: loop.stats().to_dict() for loop in self.loops}
+
+
+def _with_port(cfg: RobotConfig, port: str) -> Any:
+    from dataclasses import replace
+
+    return replace(cfg.lift, port=port)
