@@ -98,8 +98,11 @@ def main() -> int:
     feed(0.0)
     sup.enable("base", 0.0)
 
+    steps = [0]  # the supervisor's clock must not run backwards: one count over warm-up and run
+
     def supervised(i: int) -> object:
-        now = 0.01 * (i + 1)
+        steps[0] += 1
+        now = 0.01 * steps[0]
         speeds, _ = inputs[i % n]
         feed(now)
         sup.submit(Source.TELEOP, "base", ChassisSpeeds(speeds.vx_mps, speeds.vy_mps,

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from hil_sim.pico import EmulatedPico
 
 REPO = Path(__file__).resolve().parent.parent
@@ -86,6 +88,9 @@ def test_doctor_names_a_missing_port_and_how_to_fix_it() -> None:
     assert "/dev/ttyYOR-missing" in text and "yor sim" in text
 
 
+# ~30 s: every matrix end to end through the CLI; the matrices themselves run in the default suite
+# (tests/sim/test_fault_matrix*.py).
+@pytest.mark.slow
 def test_faults_table_and_json() -> None:
     r = yor("faults", "--trials", "1", "--json", timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]

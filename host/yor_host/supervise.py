@@ -10,8 +10,12 @@ software e-stop: a control loop that failed once is not trusted to carry on.
 ``--sim`` points every device at a running ``yor sim``'s endpoints
 (:func:`yor_host.runtime.endpoints.read_sim_endpoints`), refusing when none runs.
 
-Until a command source is connected (the network interface) every subsystem stays DISABLED (in
-its stop) while the supervisor watches its feedback.
+The network interface (:mod:`yor_host.api`) is served from the running runtime
+(:func:`yor_host.api.runtime_link.api_for`: the ``ApiServer`` over a link around the runtime's
+supervisor, clock and lock), bound per ``[api]`` (loopback by default; any other address only
+with CURVE). Every subsystem stays DISABLED (in its stop) until an operator enables it over the
+network interface. On SIGINT/SIGTERM the server is stopped first (no new command can arrive),
+then the runtime leaves every device in its stop.
 """
 
 from __future__ import annotations
@@ -47,12 +51,32 @@ def run_supervise(cfg: RobotConfig, lock_path: str | Path | None = None,
                   status_every_s: float = 5.0, max_run_s: float | None = None,
                   say: Callable[[str], None] = lambda s: None,
                   endpoints: Endpoints | None = None,
-                  on_start: Callable[[RobotRuntime], None] | None = None) -> SuperviseResult:
-    """Run the runtime until a signal (or ``max_run_s``). ``on_start``: called with the running
-    runtime (the network interface attaches there)."""
+                  on_start: Callable[[RobotRuntime], None] | None = None,
+                  serve_api: bool = True) -> SuperviseResult:
+    """Run the runtime until a signal (or ``max_run_s``), serving the network interface
+    (unless ``serve_api`` is False). ``on_start``: called with the running runtime."""
     with SingleInstanceLock(lock_path), ShutdownSignals() as sig:
         rt = RobotRuntime(cfg, endpoints=endpoints, say=say)
-        ep = rt.endpoints
+        try:
+            return _run(rt, cfg, sig, status_every_s, max_run_s, say, on_start, serve_api)
+        finally:
+            rt.stop()  # idempotent: already stopped unless something above raised
+
+
+def _run(rt: RobotRuntime, cfg: RobotConfig, sig: ShutdownSignals, status_every_s: float,
+         max_run_s: float | None, say: Callable[[str], None],
+         on_start: Callable[[RobotRuntime], None] | None, serve_api: bool) -> SuperviseResult:
+    from yor_host.api.runtime_link import api_for
+
+    ep = rt.endpoints
+    server = api_for(rt, cfg) if serve_api else None
+    if server is not None:
+        # Refused before any loop runs when it cannot bind (a port in use, a non-loopback
+        # address without CURVE, CURVE without its keys): a ConfigError naming the rule.
+        server.start()
+        say("network interface: " + ", ".join(f"{k} {v}" for k, v in server.endpoints.items())
+            + (" (CURVE)" if cfg.api.curve else ""))
+    try:
         rt.start()
         start = time.monotonic()
         say(f"supervising: {', '.join(rt.supervisor.subsystems())}; lift on {ep.lift_port} every "
@@ -75,16 +99,19 @@ def run_supervise(cfg: RobotConfig, lock_path: str | Path | None = None,
             if now >= next_status:
                 next_status = now + status_every_s
                 say(status_line(rt))
-        if not rt.stop():
-            # A step is stuck in a driver: nothing more is sent from here. Each device's own
-            # watchdog stops it (the lift within lift.link_timeout_ms of our last frame).
-            reason = "loop failed"
-        result = SuperviseResult(reason)
-        result.loops = rt.loop_stats()
-        result.transitions = [f"{t.t_s - start:.3f} s {t.subsystem}: {t.old.value} -> "
-                              f"{t.new.value} ({t.reason})" for t in rt.supervisor.transitions]
-        say(f"stopped ({reason}); every device left in its stop")
-        return result
+    finally:
+        if server is not None:
+            server.stop()  # first: no command arrives while the runtime stops
+    if not rt.stop():
+        # A step is stuck in a driver: nothing more is sent from here. Each device's own
+        # watchdog stops it (the lift within lift.link_timeout_ms of our last frame).
+        reason = "loop failed"
+    result = SuperviseResult(reason)
+    result.loops = rt.loop_stats()
+    result.transitions = [f"{t.t_s - start:.3f} s {t.subsystem}: {t.old.value} -> "
+                          f"{t.new.value} ({t.reason})" for t in rt.supervisor.transitions]
+    say(f"stopped ({reason}); every device left in its stop")
+    return result
 
 
 def status_line(rt: RobotRuntime) -> str:

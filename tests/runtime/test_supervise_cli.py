@@ -66,7 +66,8 @@ def _supervise(tmp_path: Path, config: Path) -> None:
     lock = tmp_path / "supervise.lock"
     with pico:
         argv = [sys.executable, "-m", "yor_host.cli", "supervise", "--port", pico.port,
-                "--lock", str(lock), "--status-every", "0.5", "--config", str(config)]
+                "--lock", str(lock), "--status-every", "0.5", "--config", str(config),
+                "--no-api"]  # the network interface has its own tests, on free ports
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         proc = subprocess.Popen(argv, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                 text=True, env=env, cwd=REPO)
@@ -100,7 +101,8 @@ def test_a_missing_base_bus_is_reported_and_the_rest_keeps_running(tmp_path: Pat
     with pico:
         r = subprocess.run([sys.executable, "-m", "yor_host.cli", "supervise", "--port",
                             pico.port, "--lock", str(tmp_path / "l.lock"), "--config",
-                            str(config), "--max-run", "1.5", "--status-every", "0.5"],
+                            str(config), "--max-run", "1.5", "--status-every", "0.5",
+                            "--no-api"],
                            capture_output=True, text=True, timeout=30, cwd=REPO)
     assert r.returncode == 0, r.stderr
     assert "base: not available" in r.stderr and "yor-no-such-if" in r.stderr

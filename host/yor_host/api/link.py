@@ -10,12 +10,17 @@ Every call takes the lock (waiting at most ``lock_timeout_s``: a runtime busy fo
 the request rather than leave it unanswered), reads ``now = clock.now()`` and calls the supervisor
 with it: the supervisor stamps commands with its own clock, never the client's. ``CommandError``
 and ``RefusedError`` from the supervisor propagate to the server, which puts them in the reply.
-Navigation goals go to an optional :class:`Navigation` (the runtime's NavStack).
+The lock is any lock with ``acquire(timeout=)`` / ``release()`` (:class:`LockLike`): the runtime's
+is re-entrant (``threading.RLock``), a bare rig's a ``threading.Lock``.
+Navigation goals go to an optional :class:`Navigation` (the runtime's NavStack), and ``state_fn``
+(the measured parts) is called, both OUTSIDE the lock: they take the locks they need themselves
+(the runtime's navigation has a lock of its own, never held with the supervisor's, so mapping
+never holds up the supervisor). :mod:`yor_host.api.runtime_link` builds this link around a
+``RobotRuntime`` (``yor supervise``).
 """
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Final, Protocol
 
@@ -26,13 +31,21 @@ from yor_host.core.clock import Clock
 from yor_host.core.errors import CommandError, RefusedError
 from yor_host.safety.supervisor import Supervisor
 
-__all__ = ["DEFAULT_SOURCES", "Navigation", "SupervisorLink", "measure_lift"]
+__all__ = ["DEFAULT_SOURCES", "LockLike", "Navigation", "SupervisorLink", "measure_lift"]
 
 #: Source names and their supervisor source when the configuration names none.
 DEFAULT_SOURCES: Final[dict[str, str]] = {"cli": "teleop", "teleop": "teleop",
                                           "navigator": "navigation", "policy": "policy"}
 _KINDS: Final[dict[str, Source]] = {"teleop": Source.TELEOP, "navigation": Source.NAVIGATION,
                                     "policy": Source.POLICY}
+
+
+class LockLike(Protocol):
+    """What the link needs of the runtime's lock (``threading.Lock`` or ``threading.RLock``)."""
+
+    def acquire(self, blocking: bool = ..., timeout: float = ...) -> bool: ...
+
+    def release(self) -> None: ...
 
 
 class Navigation(Protocol):
@@ -56,7 +69,7 @@ class SupervisorLink:
     """The server's handle on the running robot (see the module docstring)."""
 
     def __init__(self, supervisor: Supervisor, clock: Clock, state_fn: Callable[[], Measured],
-                 lock: threading.Lock, *, operator_sources: Sequence[str] = ("cli",),
+                 lock: LockLike, *, operator_sources: Sequence[str] = ("cli",),
                  sources: Mapping[str, str] | None = None,
                  navigation: Navigation | None = None,
                  stiffness: Callable[[str, Any, Any, float], None] | None = None,
@@ -121,17 +134,15 @@ class SupervisorLink:
         nav = self.navigation
         if nav is None:
             raise CommandError("nav", "navigation", kind, "no navigation running in this runtime")
-        with self._locked():
-            now = self.clock.now()
-            if kind == "navigate_to":
-                nav.navigate_to(x_m, y_m, yaw_rad, now)
-            else:
-                nav.move_to(x_m, y_m, yaw_rad, frame, now)
+        now = self.now()
+        if kind == "navigate_to":
+            nav.navigate_to(x_m, y_m, yaw_rad, now)
+        else:
+            nav.move_to(x_m, y_m, yaw_rad, frame, now)
 
     def cancel_navigation(self) -> None:
         if self.navigation is not None:
-            with self._locked():
-                self.navigation.cancel(self.clock.now())
+            self.navigation.cancel(self.now())
 
     def set_stiffness(self, source_name: str, arm: str, kp: Any, kd: Any) -> None:
         self.source(source_name)
@@ -177,9 +188,9 @@ class SupervisorLink:
                 faults = sorted({f for fs in sup.device_faults(name).values() for f in fs})
                 subs[name] = SubsystemStatus(state=sup.state(name).value,
                                              latched=sup.latched_reason(name), faults=faults)
-            measured = self.state_fn()
             estopped = sup.estop.latched
             reason = sup.estop.reason if estopped else ""
+        measured = self.state_fn()  # outside the lock: it takes what it needs
         if measured.nav is not None:
             subs["nav"] = SubsystemStatus(state=measured.nav.status)
         self._seq += 1
@@ -189,7 +200,7 @@ class SupervisorLink:
 
 
 class _Locked:
-    def __init__(self, lock: threading.Lock, timeout_s: float) -> None:
+    def __init__(self, lock: LockLike, timeout_s: float) -> None:
         self.lock = lock
         self.timeout_s = timeout_s
 

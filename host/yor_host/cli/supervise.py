@@ -1,4 +1,4 @@
-"""``yor supervise``: the robot's runtime process, until SIGINT/SIGTERM."""
+"""``yor supervise``: the robot's runtime and its network interface, until SIGINT/SIGTERM."""
 
 from __future__ import annotations
 
@@ -21,7 +21,8 @@ def cmd_supervise(args: argparse.Namespace) -> int:
             f"{k} {v}" for k, v in endpoints.to_dict().items() if v))
     # Another instance holding the lock is a YorError: main reports it.
     result = run_supervise(robot, lock_path=args.lock, status_every_s=args.status_every,
-                           max_run_s=args.max_run, say=say, endpoints=endpoints)
+                           max_run_s=args.max_run, say=say, endpoints=endpoints,
+                           serve_api=not args.no_api)
     for name, st in result.loops.items():
         say(f"loop {name}: {st['iterations']} iterations, {st['overruns']} overruns, period "
             f"p99 {(st['period_p99_s'] or 0) * 1000:.2f} ms, max "
@@ -40,6 +41,8 @@ def register(sub: Subparsers) -> None:
                                                     "(default: $XDG_RUNTIME_DIR or /tmp)")
     sv.add_argument("--status-every", type=float, default=5.0, metavar="S",
                     help="status line period on stderr (default 5 s)")
+    sv.add_argument("--no-api", action="store_true",
+                    help="do not serve the network interface ([api] in robot.toml)")
     sv.add_argument("--max-run", type=float, default=None, metavar="S",
                     help="exit after S seconds (tests)")
     sv.set_defaults(func=cmd_supervise, json=False)

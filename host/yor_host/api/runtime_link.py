@@ -1,0 +1,210 @@
+"""The join between the running robot (:class:`~yor_host.runtime.robot.RobotRuntime`) and the
+network interface: ONE place, used by ``yor supervise``.
+
+:func:`api_for` builds the :class:`~yor_host.api.server.ApiServer` (not started) over a
+:class:`RuntimeLink` around the runtime's supervisor, clock and re-entrant lock:
+
+- ``state_fn`` (:func:`measured_of`) turns the runtime's ``state()`` dict into the wire's
+  ``Measured``: the lift's telemetry, the base's odometry / fused pose and its *measured* body
+  velocity (the modules' measured states through the swerve kinematics), both arms (``q``,
+  ``qd``, the MIT law's torque at the measured state, the end effector relative to the top of the
+  lift: present once all of them are known), the grippers, and the navigation's status. The link
+  adds every subsystem's supervisor state and latched fault, so the state carries a member per
+  subsystem: ``lift``, ``base``, ``arm_left``, ``arm_right``, ``gripper_left``, ``gripper_right``
+  (those wired) and ``nav`` (always; ``unavailable`` without a NavStack).
+- :class:`RuntimeNavigation` is the link's ``Navigation``: ``navigate_to`` is the runtime's
+  ``navigate_to`` (the planner), ``cancel`` its ``cancel_navigation``. ``move_to`` (position
+  control without the planner) is refused, naming what is missing: the runtime steps no
+  ``yor_host.nav.tracker.MoveTo``.
+- :meth:`RuntimeLink.enable` brings an arm whose motors are off up first (MIT mode, motors on: it
+  holds where it is), as :meth:`RobotRuntime.enable` does, then enables it in the supervisor.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from yor_client.messages import (
+    ArmState,
+    BaseState,
+    GripperState,
+    LiftState,
+    Measured,
+    NavStatus,
+    Pose2,
+)
+
+from yor_host.api.link import BusyError, SupervisorLink
+from yor_host.api.server import ApiServer
+from yor_host.config import RobotConfig
+from yor_host.core.errors import CommandError
+from yor_host.kinematics.se2 import SE2
+from yor_host.runtime.robot import RobotRuntime
+
+__all__ = ["NAV_STATUS", "RuntimeLink", "RuntimeNavigation", "api_for", "link_for",
+           "measured_of"]
+
+#: The navigator's phase -> the wire's nav status (docs/api.md, State).
+NAV_STATUS: Final[dict[str, str]] = {"idle": "idle", "waiting_for_map": "planning",
+                                     "following": "driving", "docking": "driving",
+                                     "arrived": "reached", "no_path": "failed"}
+#: How long an API enable waits for an arm's motors to report enabled (the server's thread waits).
+ARM_BRING_UP_S: Final[float] = 0.5
+_MOVING: Final[frozenset[str]] = frozenset({"homing", "moving", "velocity"})
+
+
+class RuntimeNavigation:
+    """The link's ``Navigation`` over the runtime (see the module docstring)."""
+
+    def __init__(self, runtime: RobotRuntime) -> None:
+        self.runtime = runtime
+
+    def _require(self, what: str) -> None:
+        if self.runtime.nav_stack is None:
+            raise CommandError("nav", what, "goal", "no navigation configured in this runtime "
+                               "(RobotRuntime(nav=NavSetup(...)): no NavStack, no map)")
+
+    def move_to(self, x_m: float, y_m: float, yaw_rad: float, frame: str, now_s: float) -> None:
+        raise CommandError("nav", "move_to", frame,
+                           "position control without the planner is not in this runtime (no "
+                           "yor_host.nav.tracker.MoveTo loop in RobotRuntime): use navigate_to "
+                           "(yor goto --plan) or base_velocity")
+
+    def navigate_to(self, x_m: float, y_m: float, yaw_rad: float, now_s: float) -> None:
+        self._require("navigate_to")
+        for name, v in (("x_m", x_m), ("y_m", y_m), ("yaw_rad", yaw_rad)):
+            if not math.isfinite(v):
+                raise CommandError("nav", name, v, "must be finite")
+        self.runtime.navigate_to(SE2(x_m, y_m, yaw_rad))
+
+    def cancel(self, now_s: float) -> None:
+        self.runtime.cancel_navigation()
+
+
+class RuntimeLink(SupervisorLink):
+    """:class:`SupervisorLink` over a :class:`RobotRuntime`: arms are brought up on enable."""
+
+    def __init__(self, runtime: RobotRuntime, **kw: Any) -> None:
+        super().__init__(runtime.supervisor, runtime.clock,
+                         lambda: measured_of(runtime, lock_timeout_s=self.lock_timeout_s),
+                         runtime.lock, navigation=RuntimeNavigation(runtime), **kw)
+        self.runtime = runtime
+
+    def enable(self, source_name: str, subsystems: Sequence[str] = ()) -> None:
+        self._operator(source_name, "enable")
+        known = self.supervisor.subsystems()
+        for name in subsystems:
+            if name not in known:
+                raise CommandError(name, "subsystem", name, "unknown subsystem (known: "
+                                   f"{', '.join(known)})")
+        names = list(subsystems) or known
+        arms = self.runtime.wiring.arms
+        sides = [n[4:] for n in names if n.startswith("arm_") and n[4:] in arms
+                 and self.supervisor.state(n).value == "disabled"
+                 and not self.supervisor.latched_reason(n) and not self.supervisor.estop.latched]
+        if sides:
+            # Outside the link's lock (bring_up_arms takes the runtime's lock for its frames).
+            self.runtime.bring_up_arms(sides, ARM_BRING_UP_S)
+        super().enable(source_name, subsystems)
+
+
+def _pose2(p: Mapping[str, float] | None) -> Pose2 | None:
+    return None if p is None else Pose2(p["x_m"], p["y_m"], p["theta_rad"])
+
+
+def _finite(values: Sequence[float | None] | None) -> np.ndarray | None:
+    if values is None or any(v is None for v in values):
+        return None
+    a = np.asarray(values, dtype=np.float64)
+    return a if np.all(np.isfinite(a)) else None
+
+
+def _measured_twist(runtime: RobotRuntime, timeout_s: float) -> tuple[float, float, float] | None:
+    drv = runtime.wiring.base_driver
+    if drv is None or not runtime.lock.acquire(timeout=timeout_s):
+        return None
+    try:
+        states = drv.module_states()  # type: ignore[attr-defined]
+        if states is None:
+            return None
+        s = drv.kinematics.to_chassis_speeds(states)  # type: ignore[attr-defined]
+    finally:
+        runtime.lock.release()
+    v = (float(s.vx_mps), float(s.vy_mps), float(s.omega_radps))
+    return v if all(math.isfinite(x) for x in v) else None
+
+
+def measured_of(runtime: RobotRuntime, st: Mapping[str, Any] | None = None, *,
+                lock_timeout_s: float = 0.05) -> Measured:
+    """The wire's ``Measured`` from the runtime's ``state()`` (taken now when not given).
+
+    ``state()`` waits for the runtime's lock without a bound; a runtime that holds it for longer
+    than ``lock_timeout_s`` (a step stuck in a driver) is refused first (``BusyError``), so the
+    server's thread, which also serves the e-stop socket, is not held up by it."""
+    if st is None:
+        if not runtime.lock.acquire(timeout=lock_timeout_s):
+            raise BusyError(f"the runtime held its lock for more than {lock_timeout_s:.3f} s: "
+                            "no state this time")
+        runtime.lock.release()
+        st = runtime.state()
+    lift = None
+    ls = st.get("lift")
+    if ls is not None and ls.get("height_m") is not None:
+        lift = LiftState(height_m=float(ls["height_m"]), velocity_mps=float(ls["velocity_mps"]),
+                         homed=bool(ls["homed"]), moving=ls["lift_state"] in _MOVING)
+    base = None
+    bs = st.get("base")
+    if bs is not None:
+        odom = _pose2(bs["odometry"])
+        twist = _measured_twist(runtime, lock_timeout_s)
+        if odom is not None and twist is not None:
+            base = BaseState(odom=odom, fused=_pose2(bs.get("fused_pose")), vx_mps=twist[0],
+                             vy_mps=twist[1], omega_radps=twist[2])
+    arms: dict[str, ArmState] = {}
+    for side in ("left", "right"):
+        a = st.get(f"arm_{side}")
+        if a is None or a.get("ee_pose") is None:
+            continue
+        q, qd, tau = _finite(a["q_rad"]), _finite(a["qd_radps"]), _finite(a["tau_nm"])
+        pos = _finite(a["ee_pose"]["position_m"])
+        quat = _finite(a["ee_pose"]["quat_wxyz"])
+        if q is None or qd is None or tau is None or pos is None or quat is None:
+            continue  # absent until every part is measured (the wire carries no NaN)
+        arms[side] = ArmState(q=q, qd=qd, tau=tau, ee_pos=pos, ee_quat=quat)
+    grippers: dict[str, GripperState] = {}
+    for side in ("left", "right"):
+        g = st.get(f"gripper_{side}")
+        if g is not None and g.get("position_rad") is not None and g.get("effort_ma") is not None:
+            grippers[side] = GripperState(position_rad=float(g["position_rad"]),
+                                          current_ma=float(g["effort_ma"]))
+    return Measured(lift=lift, base=base, arms=arms, grippers=grippers, nav=_nav(st.get("nav")))
+
+
+def _nav(n: Mapping[str, Any] | None) -> NavStatus:
+    if n is None or not n.get("configured"):
+        return NavStatus(status="unavailable",
+                         message="no navigation configured in this runtime")
+    goal = n.get("goal")
+    pose = None if goal is None else Pose2(goal["x_m"], goal["y_m"], goal["theta_rad"])
+    phase = str(n["phase"])
+    message = str(n.get("stop_reason") or "")
+    if phase == "no_path":
+        message = message or "no path to the goal on the current map (retried on every update)"
+    return NavStatus(status=NAV_STATUS.get(phase, phase), goal=pose, message=message)
+
+
+def link_for(runtime: RobotRuntime, cfg: RobotConfig) -> RuntimeLink:
+    """The link around the runtime, with the ``[api]`` table's sources and reply bound."""
+    return RuntimeLink(runtime, sources=cfg.api.source_names(),
+                       operator_sources=cfg.api.operators,
+                       lock_timeout_s=cfg.api.reply_timeout_s)
+
+
+def api_for(runtime: RobotRuntime, cfg: RobotConfig, *, keys: Path | None = None) -> ApiServer:
+    """The network interface of a running runtime, bound per ``[api]`` once started (loopback
+    by default; any other address only with CURVE, which ``ApiServer.start`` enforces)."""
+    return ApiServer(link_for(runtime, cfg), cfg.api, keys=keys)
