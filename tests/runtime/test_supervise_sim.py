@@ -78,7 +78,9 @@ def test_supervise_sim_runs_every_device_of_a_running_yor_sim(tmp_path: Path) ->
         assert body["pid"] == sim.pid
         assert body["devices"]["lift"]["endpoint"] == announced["devices"]["lift"]["endpoint"]
         r = subprocess.run([sys.executable, "-m", "yor_host.cli", "supervise", "--sim",
-                            "--lock", str(tmp_path / "l.lock"), "--max-run", "6",
+                            # 12 s: the base's verification is retried every 5 s when its
+                            # parameter reads lose replies at start-up on a loaded machine.
+                            "--lock", str(tmp_path / "l.lock"), "--max-run", "12",
                             "--status-every", "1"], capture_output=True, text=True,
                            timeout=90, env=env, cwd=REPO)
         assert r.returncode == 0, r.stderr

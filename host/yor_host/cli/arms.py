@@ -20,7 +20,9 @@ from yor_host.core.errors import YorError
 def cmd_arms(args: argparse.Namespace) -> int:
     from yor_host.arm.session import park_arms
     from yor_host.hal.canbus import open_bus
+    from yor_host.runtime.lock import refuse_while_supervised
 
+    refuse_while_supervised("yor arms park")
     robot = load_robot(args)
     sides = ("left", "right") if args.side == "both" else (args.side,)
     urls = {"left": args.left_bus or robot.arms.left_bus,

@@ -17,7 +17,10 @@ from yor_host.cli.common import (
 
 def cmd_firmware(args: argparse.Namespace) -> int:
     from yor_host import firmware_tools
+    from yor_host.runtime.lock import refuse_while_supervised
 
+    if args.action == "flash":
+        refuse_while_supervised("yor firmware flash")
     say = progress(not args.json)
     if args.action == "check":
         result = firmware_tools.check(progress=say)

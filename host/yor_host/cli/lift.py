@@ -61,8 +61,10 @@ def cmd_lift(args: argparse.Namespace) -> int:
     from yor_host.commands import LiftCommand
     from yor_host.core.clock import RealClock
     from yor_host.hal.lift import LiftDriver
+    from yor_host.runtime.lock import refuse_while_supervised
     from yor_host.safety.session import SupervisedLift
 
+    refuse_while_supervised(f"yor lift {args.action}")
     robot = robot_with_port(args)
     cfg = robot.lift
     driver = LiftDriver(cfg)

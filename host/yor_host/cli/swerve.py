@@ -20,7 +20,10 @@ def cmd_swerve(args: argparse.Namespace) -> int:
     from yor_host.hal import swerve_tools
     from yor_host.hal.canbus import open_bus
     from yor_host.hal.swerve_config import load_swerve_config
+    from yor_host.runtime.lock import refuse_while_supervised
 
+    if args.action == "configure":
+        refuse_while_supervised("yor swerve configure")
     robot = load_robot(args)
     url = args.bus or robot.base.bus
     swerve_cfg = load_swerve_config(args.controllers)

@@ -58,6 +58,49 @@ def _read_pid(fd: int) -> int | None:
     return pid if pid > 0 else None
 
 
+class DevicesHeldError(YorError, RuntimeError):
+    """A tool that writes to devices refused: a running ``yor supervise`` holds them."""
+
+
+def supervisor_pid(path: str | os.PathLike[str] | None = None) -> int | None:
+    """The PID of the ``yor supervise`` holding the lock at ``path`` (default: the default lock
+    path), 0 when it is held but the PID is not recorded yet, None when nothing holds it.
+
+    Probes with a shared non-blocking ``flock``, released at once: it never blocks a supervisor
+    starting at the same moment for longer than the probe.
+    """
+    p = Path(path) if path is not None else default_lock_path()
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW)
+    except OSError:
+        return None  # no lock file: no supervisor has run here since boot
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError as e:
+            if e.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                return _read_pid(fd) or 0
+            raise
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
+def refuse_while_supervised(tool: str, path: str | os.PathLike[str] | None = None) -> None:
+    """Raise ``DevicesHeldError`` naming the running ``yor supervise`` if one holds the devices:
+    a tool that writes to a device must not do so behind the supervisor's back."""
+    pid = supervisor_pid(path)
+    if pid is None:
+        return
+    p = Path(path) if path is not None else default_lock_path()
+    who = f"PID {pid}" if pid else "a starting process"
+    raise DevicesHeldError(
+        f"{tool} refused: yor supervise is running ({who}, lock {p}) and holds the devices; "
+        "command the robot through it (yor state, yor enable, yor base, yor arm, yor grippers) "
+        "or stop it first (systemctl stop yor-supervise)")
+
+
 class SingleInstanceLock:
     """``with SingleInstanceLock():`` holds the lock for the block or raises ``LockHeldError``.
 
