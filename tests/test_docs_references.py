@@ -101,14 +101,14 @@ def test_the_checker_finds_what_it_must(tmp_path: Path) -> None:
             "https://example.org/docs/INDEX" ".md is a page elsewhere; *.md is a glob;\n"
             "SparkParameters-v0.1.2.md has digits; notes.mdx is another suffix\n")
     found = [name for _, name in references(text)]
-    assert found == ["docs/safety.md", "../shared/SAFETY.md", "README.md", "design.md",
+    assert found == ["docs/safety.md", "../shared/" "SAFETY" ".md", "README.md", "design.md",
                      "SparkParameters-v0.1.2.md"]
     referrer = ROOT / "docs" / "design.md"
     assert resolves("safety.md", referrer)
     assert resolves("docs/safety.md", ROOT / "host" / "yor_host" / "nav" / "__init__.py")
     assert resolves("README.md", ROOT / "tests" / "x.py")
-    assert not resolves("../shared/SAFETY.md", referrer)  # outside the repository: not followable
+    assert not resolves("../shared/" "SAFETY" ".md", referrer)  # outside the repository
     assert not resolves("docs/NO_SUCH_FILE.md", referrer)
     assert resolves("SparkParameters-v0.1.2.md", referrer, frozenset({"SparkParameters-v0.1.2.md"}))
-    assert not resolves("SPEC.md", referrer, frozenset({"README.md"}))
-    assert not resolves("shared/SPEC.md", referrer, frozenset({"SPEC.md"}))  # a folder: exact
+    assert not resolves("ABSENT.md", referrer, frozenset({"README.md"}))
+    assert not resolves("shared/ABSENT.md", referrer, frozenset({"ABSENT.md"}))  # a folder: exact

@@ -28,7 +28,7 @@ from yor_host.arm.setup import arm_limits
 from yor_host.commands import ARM_HOLD, ARM_PARK, ArmCommand, Source
 from yor_host.config import RobotConfig, load_config
 from yor_host.core.errors import CommandError
-from yor_host.runtime.robot import build_wiring
+from yor_host.runtime.wiring import build_wiring
 from yor_host.safety.arm import require_parkable
 
 _chan = itertools.count()

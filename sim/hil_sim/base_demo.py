@@ -31,7 +31,7 @@ from yor_host.hal.swerve_tools import VerifyReport
 from yor_host.kinematics.odometry import SwerveOdometry
 from yor_host.kinematics.se2 import SE2
 from yor_host.kinematics.swerve import ChassisSpeeds, SwerveKinematics
-from yor_host.runtime.robot import build_wiring
+from yor_host.runtime.wiring import build_wiring
 from yor_host.safety.base import BaseSubsystem
 from yor_host.safety.supervisor import Output, Supervisor
 

@@ -17,7 +17,8 @@ from yor_host.config import load_config
 from yor_host.kinematics.se2 import SE2
 from yor_host.kinematics.swerve import ChassisSpeeds
 from yor_host.nav.planner import GridGeometry
-from yor_host.runtime.robot import NavSetup, RobotRuntime, build_wiring
+from yor_host.runtime.robot import NavSetup, RobotRuntime
+from yor_host.runtime.wiring import build_wiring
 from yor_host.safety.supervisor import State
 
 SUBSYSTEMS = ("lift", "base", "arm_left", "arm_right")
