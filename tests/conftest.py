@@ -14,6 +14,11 @@ REPO = Path(__file__).resolve().parent.parent
 # The robot's configuration directory (~/.config/yor) overrides shipped files: the suite runs
 # against an empty one, so a developer's own robot.toml never changes what the tests see.
 os.environ.setdefault("YOR_CONFIG_DIR", tempfile.mkdtemp(prefix="yor-test-config-"))
+# The runtime directory holds `yor supervise`'s single-instance lock and `yor sim`'s endpoints
+# file: a private one, so a simulator or a runtime running on this machine (or another test
+# run) is neither seen nor disturbed by the suite.
+os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="yor-test-run-")
+os.environ.pop("YOR_SIM_ENDPOINTS", None)
 
 settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
 settings.register_profile("dev", deadline=None)

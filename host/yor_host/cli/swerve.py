@@ -1,4 +1,5 @@
-"""``yor swerve verify|configure``: the base's eight SPARK controllers on their CAN bus."""
+"""``yor swerve verify|configure|calibrate``: the base's eight SPARK controllers on their CAN
+bus, and the four azimuth zeros (:mod:`yor_host.hal.swerve_calibrate`)."""
 
 from __future__ import annotations
 
@@ -22,8 +23,8 @@ def cmd_swerve(args: argparse.Namespace) -> int:
     from yor_host.hal.swerve_config import load_swerve_config
     from yor_host.runtime.lock import refuse_while_supervised
 
-    if args.action == "configure":
-        refuse_while_supervised("yor swerve configure")
+    if args.action in ("configure", "calibrate"):
+        refuse_while_supervised(f"yor swerve {args.action}")
     robot = load_robot(args)
     url = args.bus or robot.base.bus
     swerve_cfg = load_swerve_config(args.controllers)
@@ -33,6 +34,8 @@ def cmd_swerve(args: argparse.Namespace) -> int:
         fail(args, str(e), action=args.action)
         return EXIT_FAIL
     try:
+        if args.action == "calibrate":
+            return _calibrate(args, bus, url, swerve_cfg)
         if args.action == "verify":
             report = swerve_tools.verify(bus, swerve_cfg, timeout_s=args.timeout)
         else:
@@ -46,15 +49,52 @@ def cmd_swerve(args: argparse.Namespace) -> int:
     return EXIT_OK if report.ok else EXIT_FAIL
 
 
+def _calibrate(args: argparse.Namespace, bus: object, url: str, swerve_cfg: object) -> int:
+    from pathlib import Path
+
+    from yor_host.core.resources import config_dir
+    from yor_host.hal import swerve_calibrate as sc
+    from yor_host.hal.swerve_config import default_swerve_config_path, load_swerve_config
+
+    source = Path(args.controllers) if args.controllers else default_swerve_config_path()
+    out = Path(args.out) if args.out else config_dir() / "base.toml"
+    cal = sc.measure_offsets(bus, swerve_cfg, listen_s=args.listen)  # type: ignore[arg-type]
+    obj = cal.to_dict()
+    obj.update(bus=url, source=str(source), written="")
+    if not cal.ok:
+        fail(args, "calibration refused, nothing written: " + "; ".join(cal.problems),
+             action="calibrate", **{k: v for k, v in obj.items() if k != "ok"})
+        return EXIT_FAIL
+    text = sc.offsets_text(source.read_text(encoding="utf-8"), cal.offsets(), str(source))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text, encoding="utf-8")
+    obj["written"] = str(out)
+    problems = sc.verify_offsets(bus, load_swerve_config(out))  # type: ignore[arg-type]
+    obj["verify_problems"] = problems
+    obj["ok"] = not problems
+    lines = [f"{m.module} azimuth (ID {m.azimuth_id}): zero {m.offset_rad:.4f} rad, spread "
+             f"{m.spread_rad * 1000:.2f} mrad over {m.samples} readings" for m in cal.modules]
+    lines.append(f"written: {out}")
+    lines.append("verified: every module angle ~0 through the new file" if not problems
+                 else "verify FAILED: " + "; ".join(problems))
+    emit(args, obj, "\n".join(lines))
+    return EXIT_OK if not problems else EXIT_FAIL
+
+
 def register(sub: Subparsers) -> None:
-    sw = sub.add_parser("swerve", help="the base's eight SPARK controllers: verify, configure")
-    sw.add_argument("action", choices=["verify", "configure"])
+    sw = sub.add_parser("swerve", help="the base's eight SPARK controllers: verify, configure, "
+                                       "calibrate (the azimuth zeros, wheels pointed forward)")
+    sw.add_argument("action", choices=["verify", "configure", "calibrate"])
     add_common(sw)
     sw.add_argument("--bus", help="CAN bus URL (default: base.bus in robot.toml), e.g. "
                                   "socketcan:can0 or socketcand://127.0.0.1:PORT/swerve")
     sw.add_argument("--controllers", metavar="FILE",
                     help="controller settings (default: firmware/swerve_can/base.toml)")
     sw.add_argument("--timeout", type=float, default=2.0, help="verify timeout (s)")
+    sw.add_argument("--out", metavar="FILE", help="calibrate: where the calibrated base.toml "
+                                                  "goes (default: the configuration directory)")
+    sw.add_argument("--listen", type=float, default=0.5, metavar="S",
+                    help="calibrate: how long to read the absolute encoders (default 0.5 s)")
     sw.add_argument("--no-persist", action="store_true", help="configure without persisting")
     sw.add_argument("--clear-faults", action="store_true",
                     help="configure: clear the controllers' sticky faults too")

@@ -51,14 +51,19 @@ CONFIGURE_HINT: Final[str] = "run yor swerve configure"
 @dataclass
 class _Op:
     """One request to one controller: ``send`` returns the rx sequence, ``done(seq)`` says
-    whether its reply is in. ``skip`` is checked before sending (a failed prerequisite)."""
+    whether its reply is in. ``skip`` is checked before sending (a failed prerequisite).
+
+    Retries back off: the n-th resend waits ``retry_s * backoff ** (n - 1)`` (50, 100, 200 ms
+    by default), so a reply that is late (a loaded host, a bridge over TCP) is still taken; a
+    silent controller fails after 0.75 s (four tries) instead of hammering the bus."""
 
     what: str
     send: Callable[[], int]
     done: Callable[[int], bool]
     skip: Callable[[], bool] = lambda: False
     retry_s: float = 0.05
-    max_tries: int = 3
+    max_tries: int = 4
+    backoff: float = 2.0
     tries: int = 0
     seq: int = -1
     sent_at: float = -math.inf
@@ -86,7 +91,8 @@ def _run(sparks: SparkBus, clock: Clock, queues: list[deque[_Op]], timeout_s: fl
                     op.state = "done"
                     q.popleft()
                     continue
-                if op.state == "pending" or now - op.sent_at >= op.retry_s:
+                wait = op.retry_s * op.backoff ** max(op.tries - 1, 0)
+                if op.state == "pending" or now - op.sent_at >= wait:
                     if op.tries >= op.max_tries:
                         op.state = "failed"
                         q.popleft()
