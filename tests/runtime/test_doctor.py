@@ -12,13 +12,21 @@ from pathlib import Path
 import pytest
 
 from hil_sim.pico import EmulatedPico, MicroPythonNotFoundError, find_micropython
-from yor_host import doctor
 from yor_host.config import RobotConfig, load_config
 from yor_host.core.clock import RealClock
-from yor_host.doctor import DoctorReport, run_doctor
+from yor_host.doctor import DoctorReport
+from yor_host.doctor import lift as doctor  # the lift's checks (FIRMWARE_VERSION, _open_problem)
+from yor_host.doctor import run_doctor as run_all
 from yor_host.hal.lift import LiftClient, LiftDriver, LiftError, SerialTransport
 
 REPO = Path(__file__).resolve().parents[2]
+
+
+def run_doctor(cfg: RobotConfig) -> DoctorReport:
+    """The lift's checks only (the other devices: tests/doctor/)."""
+    return run_all(cfg, only=("lift",))
+
+
 FIRMWARE = REPO / "firmware" / "pico_lift"
 
 try:

@@ -1,7 +1,6 @@
-"""``yor doctor``: the pre-flight check a builder runs first, one line per problem with its fix.
+"""``yor doctor``'s lift checks: the Pico at ``lift.port`` running the YOR lift firmware.
 
-For every configured device (today the lift at ``lift.port``) it checks, in order, and stops at
-the first check that leaves nothing to talk to:
+It checks, in order, and stops at the first check that leaves nothing to talk to:
 
 1. ``port_present``  the device path exists (a pyserial URL is not checked);
 2. ``port_opens``    it opens (permission, another program holding it);
@@ -21,18 +20,15 @@ from __future__ import annotations
 import errno
 import math
 import os
-import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
-from typing import Final, Literal
+from typing import Final
 
 from yor_lift_fw import FIRMWARE_VERSION
 from yor_lift_fw import control as fwcontrol
 
-from yor_host.config import LiftConfig, RobotConfig
+from yor_host.config import LiftConfig
+from yor_host.doctor.report import Record, finite
 from yor_host.hal.lift import LiftDriver, LiftError, SerialTransport, Transport
-
-Status = Literal["ok", "problem", "info", "skipped"]
 
 POLL_S: Final[float] = 0.005
 """Service period of the doctor's wait loops (the supervisor's 200 Hz)."""
@@ -69,88 +65,6 @@ _FAULT_INFO: Final[dict[str, str]] = {
 }
 
 
-@dataclass(frozen=True)
-class Problem:
-    """Something to fix before running: which device, which check, what is wrong, how to fix."""
-
-    device: str
-    check: str
-    message: str
-    fix: str
-
-    def line(self) -> str:
-        return f"{self.device}: {self.message} — {self.fix}"
-
-
-@dataclass(frozen=True)
-class Check:
-    """One check's outcome: ``ok``, ``problem`` (listed in problems too), ``info``, ``skipped``."""
-
-    device: str
-    check: str
-    status: Status
-    detail: str
-
-
-@dataclass
-class DoctorReport:
-    """The outcome of ``run_doctor``; ``ok`` is True when there are no problems."""
-
-    problems: list[Problem] = field(default_factory=list)
-    checks: list[Check] = field(default_factory=list)
-    devices: dict[str, dict[str, object]] = field(default_factory=dict)
-    duration_s: float = 0.0
-
-    @property
-    def ok(self) -> bool:
-        return not self.problems
-
-    def to_dict(self) -> dict[str, object]:
-        """One JSON object for ``yor doctor --json``."""
-        return {
-            "ok": self.ok,
-            "problems": [asdict(p) for p in self.problems],
-            "checks": [asdict(c) for c in self.checks],
-            "devices": self.devices,
-            "duration_s": round(self.duration_s, 3),
-        }
-
-    def text(self) -> str:
-        """The readable summary: every check, then one line per problem with its fix."""
-        n = len(self.problems)
-        head = "yor doctor: all checks passed" if self.ok else (
-            f"yor doctor: {n} problem{'s' if n != 1 else ''}")
-        lines = [head]
-        width = max((len(c.check) for c in self.checks), default=0)
-        for c in self.checks:
-            lines.append(f"  {c.device:<6} {c.check:<{width}}  {c.status:<8} {c.detail}")
-        if self.problems:
-            lines.append("to fix:")
-            lines.extend(f"  {p.line()}" for p in self.problems)
-        return "\n".join(lines)
-
-
-class _Record:
-    """Collects one device's checks and problems."""
-
-    def __init__(self, report: DoctorReport, device: str) -> None:
-        self.report = report
-        self.device = device
-
-    def ok(self, check: str, detail: str) -> None:
-        self.report.checks.append(Check(self.device, check, "ok", detail))
-
-    def info(self, check: str, detail: str) -> None:
-        self.report.checks.append(Check(self.device, check, "info", detail))
-
-    def skipped(self, check: str, detail: str) -> None:
-        self.report.checks.append(Check(self.device, check, "skipped", detail))
-
-    def problem(self, check: str, message: str, fix: str) -> None:
-        self.report.checks.append(Check(self.device, check, "problem", message))
-        self.report.problems.append(Problem(self.device, check, message, fix))
-
-
 class _Tap:
     """A transport that keeps the first bytes it read (to recognise a REPL or a banner)."""
 
@@ -171,25 +85,6 @@ class _Tap:
         self.inner.close()
 
 
-def run_doctor(
-    cfg: RobotConfig,
-    now_fn: Callable[[], float] = time.monotonic,
-    timeout_s: float | None = None,
-    *,
-    sleep_fn: Callable[[float], None] = time.sleep,
-) -> DoctorReport:
-    """Check every configured device; never raises for a device problem (it reports it).
-
-    ``timeout_s`` bounds the wait for each device (default: the device's handshake timeout plus
-    two seconds); ``now_fn``/``sleep_fn`` are the clock the waits run on.
-    """
-    report = DoctorReport()
-    start = now_fn()
-    _check_lift(cfg.lift, _Record(report, "lift"), now_fn, sleep_fn, timeout_s)
-    report.duration_s = now_fn() - start
-    return report
-
-
 # -- the lift ----------------------------------------------------------------------------------
 
 _STOP: Final[str] = "not checked: an earlier check failed"
@@ -197,7 +92,7 @@ _LATER: Final[tuple[str, ...]] = ("port_opens", "handshake", "firmware_version",
                                   "telemetry", "faults", "estop_input", "homed")
 
 
-def _skip_rest(rec: _Record, after: str) -> None:
+def _skip_rest(rec: Record, after: str) -> None:
     for check in _LATER[_LATER.index(after) + 1:] if after in _LATER else _LATER:
         rec.skipped(check, _STOP)
     rec.info("voltages", "not reported (the lift firmware measures no voltage)")
@@ -236,11 +131,12 @@ def _silence_problem(port: str, seen: bytes, waited_s: float, last_error: str) -
             "(no firmware running, or the wrong port?)", FLASH_FIX)
 
 
-def _check_lift(cfg: LiftConfig, rec: _Record, now_fn: Callable[[], float],
+def check_lift(cfg: LiftConfig, rec: Record, now_fn: Callable[[], float],
                 sleep_fn: Callable[[float], None], timeout_s: float | None) -> None:
     port = cfg.port
     summary: dict[str, object] = {"port": port, "expected_firmware_version": FIRMWARE_VERSION}
-    rec.report.devices["lift"] = summary
+    rec.summary.update(summary)
+    summary = rec.summary
     budget = timeout_s if timeout_s is not None else cfg.handshake_timeout_s + 2.0
 
     # 1. the path
@@ -284,7 +180,7 @@ def _check_lift(cfg: LiftConfig, rec: _Record, now_fn: Callable[[], float],
         driver.close()
 
 
-def _lift_session(driver: LiftDriver, cfg: LiftConfig, rec: _Record,
+def _lift_session(driver: LiftDriver, cfg: LiftConfig, rec: Record,
                   summary: dict[str, object], open_errors: list[LiftError], taps: list[_Tap],
                   now_fn: Callable[[], float], sleep_fn: Callable[[float], None],
                   budget: float) -> None:
@@ -375,8 +271,8 @@ def _lift_session(driver: LiftDriver, cfg: LiftConfig, rec: _Record,
     now = now_fn()
     age = driver.telemetry_age_s(now)
     worst = max(worst, age)
-    summary["telemetry_age_s"] = _finite(age)
-    summary["telemetry_age_max_s"] = _finite(worst)
+    summary["telemetry_age_s"] = finite(age)
+    summary["telemetry_age_max_s"] = finite(worst)
     limit = cfg.telemetry_timeout_s
     if worst > limit:
         stale = (f"telemetry stopped ({driver.last_error or 'link lost'})"
@@ -427,8 +323,4 @@ def _lift_session(driver: LiftDriver, cfg: LiftConfig, rec: _Record,
 
     # 8. voltages
     rec.info("voltages", "not reported (the lift firmware measures no voltage)")
-
-
-def _finite(value: float) -> float | None:
-    return round(value, 4) if math.isfinite(value) else None
 
