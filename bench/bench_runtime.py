@@ -1,247 +1,317 @@
-"""CPU time and memory of the robot's runtime with every loop at its rate, against ``yor sim``.
+"""CPU time and memory of ``yor supervise`` with every loop at its rate, against ``yor sim``.
 
-    python bench/bench_runtime.py [--seconds S] [--json]
+    python bench/bench_runtime.py [--seconds S] [--json] [--plain]
 
 Starts ``yor sim`` (its own process: the emulated Pico, eight SPARKs, both PiPERs in MuJoCo, the
-grippers' U2D2), then runs :class:`yor_host.runtime.robot.RobotRuntime` in this process on the
-simulator's endpoints, with navigation configured, in two phases of ``--seconds`` each:
+grippers' U2D2) and ``yor supervise --sim`` (its own process, every subsystem, the network
+interface on free loopback ports, its own lock file), then measures the supervise process from
+outside over two windows of ``--seconds`` each:
 
 - ``idle``: every subsystem DISABLED (the loops run, the supervisor holds every device in its
-  stop and watches its feedback) -- what ``yor supervise`` does with no client;
-- ``active``: every subsystem ENABLED; the base commanded (teleop, 0.05 m/s back and forth), the
-  lift homing, both arms holding under stiffness and gravity, both grippers holding; a SLAM pose
-  fed at 120 Hz and a depth cloud (12k points) at 15 Hz from feeder threads standing in for the
-  network interface, so the navigation (50 Hz), cost-map (10 Hz) and mapping (5 Hz) loops work.
+  stop and watches its feedback, the state published at 100 Hz) -- ``yor supervise`` with no
+  client;
+- ``active``: a client (this process, over the network interface) holds a lease on every
+  subsystem, has reset and enabled them, and commands the base (0.05 m/s back and forth at
+  50 Hz) and the lift (homing); the arms and grippers hold.
 
-Reported per phase: core-seconds per second of the whole process (``time.process_time``), per
-loop thread and for the feeders (``/proc/self/task/<tid>/stat``), the control process (every
-thread but mapping and the feeders: what the issue's 0.15 core-s/s goal is about), mapping
-alone, loop rates and overruns; the process's RSS and its peak (``/proc/self/status``).
-``reference``: a fixed pure-Python + numpy workload timed in the same run (process CPU seconds),
-so numbers from different machines can be compared. A benchmark, not a test: nothing asserted.
+CPU from ``/proc/<pid>/stat`` (utime + stime) over the window, per thread from
+``/proc/<pid>/task/<tid>/stat`` with the thread's name (``comm``); the resident memory
+``VmRSS`` and its peak ``VmHWM``. ``control`` is the process less the mapping and cost-map loops
+(what the issue's 0.15 core-s/s goal is about; those run only when navigation is configured),
+``mapping`` their share. Python 3.11 does not give its threads OS names, so the supervise
+process is started through this file (``--child``), which names every thread after its Python
+name (``prctl(PR_SET_NAME)``, 15 characters) and then runs ``yor_host.cli.main(["supervise",
+"--sim", ...])`` -- the same code as the ``yor`` entry point; ``--plain`` runs the entry point
+itself (threads reported by id only). ``--prelude FILE`` runs a Python file in the child before
+it starts: a proposed change (a monkeypatch) measured before it is made, reported as such.
+
+References, measured the same way in the same run: ``reference_idle_python`` (a Python process
+asleep), ``reference_loop_200hz`` (a process running one :class:`FixedRateLoop` at 200 Hz with
+an empty step: the floor of one loop thread). A benchmark, not a test: nothing asserted.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
+import re
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
-import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from yor_host.commands import LiftCommand, Source
-from yor_host.config import load_config
-from yor_host.kinematics.se2 import SE2
-from yor_host.kinematics.swerve import ChassisSpeeds
-from yor_host.nav.planner import GridGeometry
-from yor_host.runtime.endpoints import SIM_ENDPOINTS_ENV, read_sim_endpoints
-from yor_host.runtime.robot import NavSetup, RobotRuntime
-
+REPO = Path(__file__).resolve().parent.parent
 TICK = os.sysconf("SC_CLK_TCK")
+PRELUDE_ENV = "YOR_BENCH_PRELUDE"
 
 
-def reference_workload() -> float:
-    """Process CPU seconds of a fixed workload (a Python loop and small numpy operations,
-    the mix the control loops are made of)."""
-    t0 = time.process_time()
-    acc = 0.0
-    a = np.ones(6)
-    for i in range(200_000):
-        acc += math.sin(i * 1e-3)
-        if i % 10 == 0:
-            a = a * 0.999 + 0.001
-    return time.process_time() - t0 + 0.0 * acc * float(a[0])
+# -- the child: yor supervise with named threads ----------------------------------------------
+def name_os_threads() -> None:
+    """Give every Python thread started from now on its name at the OS level (``comm``)."""
+    import ctypes
+    import threading
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    pr_set_name = 15
+
+    def set_name(name: str) -> None:
+        libc.prctl(pr_set_name, name.encode("utf-8", "replace")[:15], 0, 0, 0)
+
+    inner = threading.Thread._bootstrap_inner  # type: ignore[attr-defined]
+
+    def named(self: threading.Thread) -> None:
+        set_name(self.name)
+        inner(self)
+
+    threading.Thread._bootstrap_inner = named  # type: ignore[attr-defined]
 
 
-def thread_cpu_s(tid: int) -> float:
+def child(argv: Sequence[str]) -> int:
+    name_os_threads()
+    prelude = os.environ.get(PRELUDE_ENV)
+    if prelude:  # --prelude: a proposed change, measured before it is made
+        exec(compile(Path(prelude).read_text(), prelude, "exec"), {"__name__": "__prelude__"})
+    from yor_host.cli import main
+
+    return main(list(argv))
+
+
+# -- /proc ---------------------------------------------------------------------------------------
+def cpu_s(pid: int, tid: int | None = None) -> float:
+    path = f"/proc/{pid}/stat" if tid is None else f"/proc/{pid}/task/{tid}/stat"
     try:
-        fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+        fields = Path(path).read_text().rsplit(")", 1)[1].split()
     except OSError:
         return 0.0
     return (int(fields[11]) + int(fields[12])) / TICK  # utime, stime
 
 
-def rss_mb() -> tuple[float, float]:
-    vals = {}
-    for line in Path("/proc/self/status").read_text().splitlines():
+def threads(pid: int) -> dict[int, str]:
+    out = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            out[int(task.name)] = (task / "comm").read_text().strip()
+        except OSError:
+            pass
+    return out
+
+
+def memory_mb(pid: int) -> dict[str, float]:
+    vals: dict[str, float] = {}
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith(("VmRSS:", "VmHWM:")):
             k, v = line.split(":")
-            vals[k] = int(v.split()[0]) / 1024.0
-    return vals.get("VmRSS", math.nan), vals.get("VmHWM", math.nan)
+            vals[k] = round(int(v.split()[0]) / 1024.0, 1)
+    return {"rss_mb": vals.get("VmRSS", float("nan")), "rss_peak_mb": vals.get("VmHWM",
+                                                                                 float("nan"))}
 
 
-def synthetic_cloud(n: int = 12_000, seed: int = 0) -> np.ndarray:
-    """Points in the camera frame (z forward): a floor 0.8 m below and a wall 2.5 m ahead."""
-    rng = np.random.default_rng(seed)
-    k = n // 2
-    floor = np.column_stack([rng.uniform(-1.5, 1.5, k), np.full(k, 0.8),
-                             rng.uniform(0.5, 3.0, k)])
-    wall = np.column_stack([rng.uniform(-1.5, 1.5, n - k), rng.uniform(-0.8, 0.8, n - k),
-                            np.full(n - k, 2.5)])
-    return np.vstack([floor, wall])
-
-
-# Camera on the base: x forward, 1.0 m up, looking forward (camera z = base x, camera y = -z).
-BASE_T_CAMERA = np.array([[0.0, 0.0, 1.0, 0.1], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 1.0],
-                          [0.0, 0.0, 0.0, 1.0]])
-
-
-class Feeders:
-    """SLAM at 120 Hz and depth at 15 Hz into the runtime (the network interface's job)."""
-
-    def __init__(self, rt: RobotRuntime) -> None:
-        self.rt = rt
-        self.stop = threading.Event()
-        self.cloud = synthetic_cloud()
-        self.threads = [threading.Thread(target=self._slam, daemon=True),
-                        threading.Thread(target=self._depth, daemon=True)]
-
-    def start(self) -> None:
-        for t in self.threads:
-            t.start()
-
-    def _slam(self) -> None:
-        while not self.stop.wait(1 / 120):
-            self.rt.feed_slam(self.rt.odometry_pose, self.rt.clock.now())
-
-    def _depth(self) -> None:
-        while not self.stop.wait(1 / 15):
-            self.rt.feed_cloud(self.cloud, BASE_T_CAMERA, self.rt.clock.now())
-
-    def tids(self) -> list[int]:
-        return [t.native_id for t in self.threads if t.native_id is not None]
-
-    def close(self) -> None:
-        self.stop.set()
-        for t in self.threads:
-            t.join(1.0)
-
-
-def measure_phase(rt: RobotRuntime, feeders: Feeders, seconds: float,
-                  drive: bool) -> dict[str, Any]:
-    loops = {loop.name: loop for loop in rt.loops}
-    tids = {name: tid for name, loop in loops.items() if (tid := loop.thread_id) is not None}
-    before = {name: thread_cpu_s(t) for name, t in tids.items()}
-    feed0 = sum(thread_cpu_s(t) for t in feeders.tids())
-    it0 = {n: lp.stats() for n, lp in loops.items()}
-    p0, w0 = time.process_time(), time.monotonic()
+def measure(pids: dict[str, int], seconds: float, work: Any = None) -> dict[str, Any]:
+    """Core-seconds per second of each process (and of each thread of ``pids['supervise']``)
+    over one window; ``work()`` is called every 20 ms meanwhile (the client's commands)."""
+    sup = pids["supervise"]
+    names0 = threads(sup)
+    t0 = {tid: cpu_s(sup, tid) for tid in names0}
+    p0 = {k: cpu_s(p) for k, p in pids.items()}
+    w0 = time.monotonic()
     end = w0 + seconds
     k = 0
     while time.monotonic() < end:
-        if drive:
-            v = 0.05 if (k // 100) % 2 == 0 else -0.05
-            rt.submit(Source.TELEOP, "base", ChassisSpeeds(v, 0.0, 0.0))
-            rt.submit(Source.TELEOP, "lift", LiftCommand.home())
+        if work is not None:
+            work(k)
         k += 1
-        time.sleep(0.02)  # a 50 Hz client
+        time.sleep(0.02)
     wall = time.monotonic() - w0
-    total = (time.process_time() - p0) / wall
-    per_loop = {n: (thread_cpu_s(t) - before[n]) / wall for n, t in tids.items()}
-    feeders_cpu = (sum(thread_cpu_s(t) for t in feeders.tids()) - feed0) / wall
-    mapping = per_loop.get("mapping", 0.0)
-    rates = {}
-    for n, lp in loops.items():
-        s1 = lp.stats()
-        rates[n] = {"hz": round((s1.iterations - it0[n].iterations) / wall, 1),
-                    "target_hz": round(1 / lp.period_s, 1),
-                    "overruns": s1.overruns - it0[n].overruns,
-                    "step_p50_ms": round(s1.step_p50_s * 1e3, 3),
-                    "step_p99_ms": round(s1.step_p99_s * 1e3, 3)}
-    rss, hwm = rss_mb()
-    st = rt.state()
-    return {
-        "seconds": round(wall, 2),
-        "process_core_s_per_s": round(total, 4),
-        "control_core_s_per_s": round(total - mapping - feeders_cpu, 4),
-        "mapping_core_s_per_s": round(mapping, 4),
-        "feeders_core_s_per_s": round(feeders_cpu, 4),
-        "per_loop_core_s_per_s": {n: round(v, 4) for n, v in per_loop.items()},
-        "loops": rates,
-        "rss_mb": round(rss, 1), "rss_peak_mb": round(hwm, 1),
-        "states": {n: st[n]["state"] for n in rt.supervisor.subsystems()},
-        "nav": {k2: st["nav"].get(k2) for k2 in ("phase", "map_updates", "cost_updates")},
-    }
+    names = {**names0, **threads(sup)}
+    per_thread: dict[str, float] = {}
+    for tid, name in names.items():
+        used = (cpu_s(sup, tid) - t0.get(tid, 0.0)) / wall
+        label = name if name not in per_thread else f"{name} ({tid})"
+        per_thread[label] = round(used, 4)
+    procs = {k: round((cpu_s(p) - p0[k]) / wall, 4) for k, p in pids.items()}
+    mapping = sum(v for n, v in per_thread.items() if n.split(" (")[0] in ("mapping", "costmap"))
+    return {"seconds": round(wall, 2), "process_core_s_per_s": procs["supervise"],
+            "control_core_s_per_s": round(procs["supervise"] - mapping, 4),
+            "mapping_core_s_per_s": round(mapping, 4) if any(
+                n.split(" (")[0] in ("mapping", "costmap") for n in per_thread) else None,
+            "per_thread_core_s_per_s": dict(sorted(per_thread.items(),
+                                                   key=lambda kv: -kv[1])),
+            "references_core_s_per_s": {k: v for k, v in procs.items() if k != "supervise"},
+            **memory_mb(sup)}
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--without", nargs="*", default=[], metavar="SUBSYSTEM",
-                    help="leave these out (lift, base, arm_left, arm_right, grippers)")
-    args = ap.parse_args()
+# -- the run -------------------------------------------------------------------------------------
+def free_ports(n: int) -> list[int]:
+    socks = [socket.socket() for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def config_with_ports(tmp: Path, ports: list[int]) -> Path:
+    from yor_host.config.loader import default_config_path
+
+    text = Path(default_config_path()).read_text()
+    for key, port in zip(("request_port", "state_port", "estop_port"), ports, strict=True):
+        text, n = re.subn(rf"(?m)^{key} = \d+$", f"{key} = {port}", text)
+        if n != 1:
+            raise SystemExit(f"cannot set [api] {key} in {default_config_path()}")
+    path = tmp / "robot.toml"
+    path.write_text(text)
+    return path
+
+
+REF_LOOP = ("from yor_host.runtime.loop import FixedRateLoop\n"
+            "import time\n"
+            "FixedRateLoop('ref', 0.005, lambda t: None).start()\n"
+            "time.sleep(1e6)\n")
+
+
+def wait_for_file(path: Path, proc: subprocess.Popen[bytes], timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while not path.exists():
+        if time.monotonic() > end or proc.poll() is not None:
+            raise SystemExit(f"{what} did not start")
+        time.sleep(0.1)
+
+
+def run(seconds: float, plain: bool, warmup_s: float, prelude: str | None = None
+        ) -> dict[str, Any]:
+    from yor_client.client import RobotClient
+
+    from yor_host.runtime.endpoints import SIM_ENDPOINTS_ENV
+
     tmp = Path(tempfile.mkdtemp(prefix="yor-bench-rt-"))
     env = dict(os.environ, **{SIM_ENDPOINTS_ENV: str(tmp / "sim.json")})
-    os.environ[SIM_ENDPOINTS_ENV] = str(tmp / "sim.json")
-    sim = subprocess.Popen([sys.executable, "-m", "yor_host.cli", "sim"], env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    out: dict[str, Any] = {}
+    env.pop(PRELUDE_ENV, None)
+    ports = free_ports(3)
+    cfg = config_with_ports(tmp, ports)
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    out: dict[str, Any] = {"api_ports": ports}
     try:
-        end = time.monotonic() + 30
-        while not (tmp / "sim.json").exists():
-            if time.monotonic() > end or sim.poll() is not None:
-                raise SystemExit("yor sim did not start")
-            time.sleep(0.1)
-        ref = [reference_workload() for _ in range(3)]
-        ep = read_sim_endpoints()
-        cfg = load_config()
-        keep = tuple(n for n in ("lift", "base", "arm_left", "arm_right", "grippers")
-                     if n not in args.without)
-        rt = RobotRuntime(cfg, endpoints=ep, subsystems=keep,
-                          nav=NavSetup(GridGeometry(-5.0, -5.0, 0.05), (200, 200), SE2()))
-        feeders = Feeders(rt)
-        rt.start()
-        rt.buses_waiting(5.0)
-        end = time.monotonic() + 10
-        while time.monotonic() < end and not (
-                rt.state().get("base", {"verified": True})["verified"] and all(
-                    rt.state()[n]["device"]["present"] for n in rt.supervisor.subsystems())):
-            time.sleep(0.1)
-        feeders.start()
-        out["idle"] = measure_phase(rt, feeders, args.seconds, drive=False)
-        errors = {}
+        procs["sim"] = subprocess.Popen([sys.executable, "-m", "yor_host.cli", "sim"], env=env,
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        wait_for_file(tmp / "sim.json", procs["sim"], 60, "yor sim")
+        args = ["supervise", "--sim", "--config", str(cfg), "--lock", str(tmp / "supervise.lock"),
+                "--status-every", "3600"]
+        cmd = ([sys.executable, "-m", "yor_host.cli", *args] if plain else
+               [sys.executable, str(Path(__file__).resolve()), "--child", *args])
+        log = (tmp / "supervise.log").open("wb")
+        sup_env = dict(env, **({PRELUDE_ENV: str(Path(prelude).resolve())} if prelude else {}))
+        procs["supervise"] = subprocess.Popen(cmd, env=sup_env, stdout=log, stderr=log)
+        procs["reference_idle_python"] = subprocess.Popen(
+            [sys.executable, "-c", "import time; time.sleep(1e6)"])
+        procs["reference_loop_200hz"] = subprocess.Popen([sys.executable, "-c", REF_LOOP])
+        client = RobotClient("127.0.0.1", ports=dict(zip(("request", "state", "estop"), ports,
+                                                         strict=True)), timeout_s=2.0)
+        client.connect()
         try:
-            rt.reset()  # a gripper's Bus Watchdog may have fired while the simulator started
-        except Exception as e:  # report, and measure what runs
-            errors["reset"] = str(e)
-        for name in rt.supervisor.subsystems():
+            client.state(timeout_s=30.0)
+            time.sleep(warmup_s)  # devices found, the base verified, the grippers connected
+            pids = {k: p.pid for k, p in procs.items() if k != "sim"}
+            out["idle"] = measure(pids, seconds)
+            subs = sorted(client.state(timeout_s=2.0).subsystems)
+            out["subsystems"] = subs
+            errors: dict[str, str] = {}
             try:
-                rt.enable(name)
-            except Exception as e:
-                errors[name] = str(e)[:200]
-        out["enable_errors"] = errors
-        out["active"] = measure_phase(rt, feeders, args.seconds, drive=True)
-        feeders.close()
-        rt.stop()
-        ref.append(reference_workload())
-        out["reference_workload_cpu_s"] = round(sorted(ref)[len(ref) // 2], 4)
-        out["machine"] = {"cpus": os.cpu_count(), "python": sys.version.split()[0]}
+                client.acquire("cli", [s for s in subs if s != "nav"], timeout_s=2.0)
+            except Exception as e:  # report, and measure what runs
+                errors["lease"] = str(e)[:200]
+            end = time.monotonic() + 20.0
+            while time.monotonic() < end:  # faults latched while the simulator started
+                errors = {k: v for k, v in errors.items() if k == "lease"}
+                try:
+                    client.reset()
+                except Exception as e:
+                    errors["reset"] = str(e)[:200]
+                for s in subs:
+                    if s != "nav" and client.state(timeout_s=2.0).subsystems[s].state != "enabled":
+                        try:
+                            client.enable([s])
+                        except Exception as e:
+                            errors[s] = str(e)[:200]
+                if set(errors) <= {"lease"}:
+                    break
+                time.sleep(1.0)
+            out["enable_errors"] = errors
+            st = client.state(timeout_s=2.0)
+            out["states_active"] = {n: s.state for n, s in st.subsystems.items()}
+
+            def work(k: int) -> None:
+                try:
+                    v = 0.05 if (k // 100) % 2 == 0 else -0.05
+                    if "base" in subs:
+                        client.base_velocity(v, 0.0, 0.0)
+                    if "lift" in subs and k % 25 == 0:
+                        client.lift_home()
+                except Exception as e:
+                    out.setdefault("command_errors", []).append(str(e)[:120])
+                    del out["command_errors"][:-5]
+
+            out["active"] = measure(pids, seconds, work)
+        finally:
+            client.close()
+        out["machine"] = {"cpus": os.cpu_count(), "python": sys.version.split()[0],
+                          "loadavg_1min": os.getloadavg()[0]}
+        out["thread_names"] = "plain (by id)" if plain else "named (prctl, --child)"
+        out["prelude"] = prelude
     finally:
-        sim.send_signal(signal.SIGTERM)
-        try:
-            sim.wait(10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
+        for name in ("supervise", "reference_idle_python", "reference_loop_200hz", "sim"):
+            p = procs.get(name)
+            if p is None:
+                continue
+            p.send_signal(signal.SIGTERM)
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    return out
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["--child"]:
+        return child(argv[1:])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--warmup", type=float, default=8.0, help="seconds before the idle window")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--plain", action="store_true",
+                    help="run the yor entry point itself (threads not named)")
+    ap.add_argument("--prelude", metavar="FILE",
+                    help="a Python file run in the supervise process before it starts (to "
+                         "measure a proposed change); not with --plain")
+    args = ap.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the simulator is stopped too
+    if args.prelude and args.plain:
+        ap.error("--prelude needs the named child (not --plain)")
+    out = run(args.seconds, args.plain, args.warmup, args.prelude)
     if args.json:
         print(json.dumps(out, indent=1))
-    else:
-        for phase in ("idle", "active"):
-            p = out[phase]
-            print(f"{phase}: process {p['process_core_s_per_s']:.3f} core-s/s (control "
-                  f"{p['control_core_s_per_s']:.3f}, mapping {p['mapping_core_s_per_s']:.3f}, "
-                  f"feeders {p['feeders_core_s_per_s']:.3f}); RSS {p['rss_mb']} MB (peak "
-                  f"{p['rss_peak_mb']}); loops " + ", ".join(
-                      f"{n} {r['hz']}/{r['target_hz']} Hz" for n, r in p["loops"].items()))
-        print(f"reference workload: {out['reference_workload_cpu_s']:.3f} CPU s")
+        return 0
+    for phase in ("idle", "active"):
+        p = out[phase]
+        mapping = p["mapping_core_s_per_s"]
+        print(f"{phase}: yor supervise {p['process_core_s_per_s']:.3f} core-s/s (control "
+              f"{p['control_core_s_per_s']:.3f}, mapping "
+              f"{'not running' if mapping is None else f'{mapping:.3f}'}); RSS {p['rss_mb']} MB "
+              f"(peak {p['rss_peak_mb']})")
+        print("  threads: " + ", ".join(f"{n} {v:.3f}" for n, v in
+                                        p["per_thread_core_s_per_s"].items() if v > 0))
+        print("  references: " + ", ".join(f"{n} {v:.3f}" for n, v in
+                                           p["references_core_s_per_s"].items()))
+    if out.get("enable_errors"):
+        print(f"enable errors: {out['enable_errors']}")
+    print(f"subsystems when active: {out.get('states_active')}")
     return 0
 
 

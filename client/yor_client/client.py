@@ -12,8 +12,10 @@
 
 Every request waits at most ``timeout_s`` for its reply (:class:`ClientTimeout` names the request
 and the time waited); a refusal raises :class:`RefusedError` with the robot's subsystem, field,
-value and limit. The state arrives on a SUB socket in a background thread that keeps only the
-latest (ZeroMQ's CONFLATE cannot carry multipart messages, so the thread drains instead).
+value and limit. Sensor inputs (:meth:`RobotClient.send_slam`, :meth:`RobotClient.send_cloud`)
+need no lease, only a sender name the robot's ``[api] sensor_sources`` lists. The state arrives
+on a SUB socket in a background thread that keeps only the latest (ZeroMQ's CONFLATE cannot
+carry multipart messages, so the thread drains instead).
 """
 
 from __future__ import annotations
@@ -208,8 +210,10 @@ class RobotClient:
                     self.request(m.LeaseRenew(**self._next(), lease=lease))
                 except ClientError as e:
                     self.renew_error = e
-                    if isinstance(e, RefusedError):
+                    if isinstance(e, RefusedError) and e.field == "lease":
                         return  # the lease is gone: renewing cannot bring it back
+                    # Anything else (a renewal refused as stale after a stall, a timeout):
+                    # the lease may still be live, so the next renewal is tried on time.
 
         self._renewer = threading.Thread(target=loop, name="yor-client-lease", daemon=True)
         self._renewer.start()
@@ -292,6 +296,34 @@ class RobotClient:
     def estop(self, reason: str = "e-stop from a client") -> m.Reply:
         """E-stop the robot, on its own socket (no lease needed)."""
         return self.request(m.EStop(**self._next(), reason=reason), on="estop")
+
+    # -- sensor inputs (no lease) --------------------------------------------------------------
+    def send_slam(self, position_m: Sequence[float], quat_wxyz: Sequence[float], *,
+                  age_s: float = 0.0, ok: bool = True, loop_closure: bool = False,
+                  source: str = "slam") -> m.Reply:
+        """A SLAM base pose in the map frame: ``position_m`` (x, y, z), ``quat_wxyz`` (the base's
+        orientation; navigation uses its yaw). ``age_s``: how long before sending the pose was
+        true (the SLAM's latency); the robot stamps it with its own clock on arrival minus
+        ``age_s``. ``ok``: tracking is good; ``loop_closure``: the pose jumped by a loop
+        closure. The reply's ``message`` says what became of it ("queued" for fusion)."""
+        return self.request(m.SlamPose(**self._next(), source=source, age_s=age_s,
+                                       position_m=np.asarray(position_m, dtype=np.float64),
+                                       quat_wxyz=np.asarray(quat_wxyz, dtype=np.float64),
+                                       ok=ok, loop_closure=loop_closure))
+
+    def send_cloud(self, points_camera: Any, base_t_camera: Any, *, age_s: float = 0.0,
+                   source: str = "camera") -> m.Reply:
+        """One depth frame: ``points_camera`` (N, 3) in the camera's optical frame (m; sent as
+        float32), ``base_t_camera`` the 4x4 camera pose on the base at capture time. ``age_s``
+        as for :meth:`send_slam`."""
+        pts = np.ascontiguousarray(points_camera, dtype=np.float32)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise ClientError(f"points_camera must be (N, 3), got {pts.shape}")
+        tf = np.asarray(base_t_camera, dtype=np.float64)
+        if tf.shape != (4, 4):
+            raise ClientError(f"base_t_camera must be (4, 4), got {tf.shape}")
+        return self.request(m.DepthCloud(**self._next(), source=source, age_s=age_s,
+                                         points_camera=pts, base_t_camera=tf))
 
     # -- state ---------------------------------------------------------------------------------
     def _receive_state(self) -> None:

@@ -9,6 +9,12 @@ msgpack, wrong types, unknown fields or message types, non-finite numbers (NaN, 
 wrong shape or dtype or above the topic's size limit, frames missing or left over. The
 :class:`CommandGuard` (used by the robot per lease) refuses stale and replayed commands.
 
+Sensor inputs (:class:`SlamPose`, :class:`DepthCloud`) travel on the request socket like every
+request, from a named sensor source without a lease. A depth cloud has limits of its own
+(:data:`CLOUD_LIMITS`, the robot's ``[api] max_cloud_points`` / ``max_cloud_message_bytes``):
+:func:`decode_request` reads the message's ``type`` first and applies the cloud limits to a
+``depth_cloud`` only, the command limits (64 elements) to everything else.
+
 Units are SI and in the field names (``_m``, ``_mps``, ``_rad``, ``_radps``, ``_s``); poses of the
 arms' end effectors are relative to the top of the lift; docs/api.md lists every message.
 """
@@ -28,7 +34,9 @@ import numpy as np
 from yor_client.errors import MessageError, ReplayError, StaleError
 
 __all__ = [
+    "CLOUD_LIMITS",
     "PROTOCOL_VERSION",
+    "SENSORS",
     "ArmDisableParked",
     "ArmJoints",
     "ArmPark",
@@ -40,6 +48,7 @@ __all__ = [
     "BaseVelocity",
     "Command",
     "CommandGuard",
+    "DepthCloud",
     "EStop",
     "Enable",
     "GripperCommand",
@@ -60,6 +69,7 @@ __all__ = [
     "Request",
     "Reset",
     "RobotState",
+    "SlamPose",
     "Stop",
     "SubsystemStatus",
     "decode_reply",
@@ -240,10 +250,50 @@ class EStop(_Request, tag="estop"):
     reason: Text = "e-stop from a client"
 
 
+# -- sensor inputs (no lease; a configured sensor source) -----------------------------------------
+
+
+class _Sensor(_Request, kw_only=True):
+    """A sensor input: ``source`` (a name in the robot's ``[api] sensor_sources``) and
+    ``age_s``: how long before sending the measurement was true (the sensor's latency, s,
+    0..``api.sensor_age_max_s``). The robot stamps it with its own clock on arrival minus
+    ``age_s``; ``stamp_s`` (the sender's clock) only orders the sender's messages."""
+
+    source: Name
+    age_s: float = 0.0
+
+
+class SlamPose(_Sensor, tag="slam_pose", kw_only=True):
+    """A SLAM base pose in the map frame: ``position_m`` (x, y, z; (3,)) and ``quat_wxyz`` (the
+    base's orientation, (4,), unit norm within 1 %; navigation uses its yaw). ``ok``: the
+    localizer's tracking is good (False: the pose is not fused and mapping pauses);
+    ``loop_closure``: the pose jumped by a loop closure (not gated)."""
+
+    SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {"position_m": (3,), "quat_wxyz": (4,)}
+    position_m: np.ndarray
+    quat_wxyz: np.ndarray
+    ok: bool = True
+    loop_closure: bool = False
+
+
+class DepthCloud(_Sensor, tag="depth_cloud", kw_only=True):
+    """One depth frame: ``points_camera`` ((N, 3), m, the camera's optical frame: x right, y
+    down, z forward; float32 or float64 on the wire) and ``base_t_camera`` ((4, 4), the camera's
+    pose on the base at capture time; it moves with the lift)."""
+
+    SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {"points_camera": (-1, 3),
+                                                    "base_t_camera": (4, 4)}
+    points_camera: np.ndarray
+    base_t_camera: np.ndarray
+
+
+SENSORS: Final[tuple[type[_Sensor], ...]] = (SlamPose, DepthCloud)
+
 Command: TypeAlias = (BaseVelocity | BaseMoveTo | NavigateTo | LiftHeight | LiftVelocity | LiftHome
                       | ArmJoints | ArmPose | ArmPark | ArmDisableParked | ArmStiffness
                       | GripperCommand | Stop)
-Request: TypeAlias = (LeaseAcquire | LeaseRenew | LeaseRelease | Enable | Reset | EStop | Command)
+Request: TypeAlias = (LeaseAcquire | LeaseRenew | LeaseRelease | Enable | Reset | EStop | Command
+                      | SlamPose | DepthCloud)
 COMMANDS: Final[tuple[type[_Command], ...]] = (
     BaseVelocity, BaseMoveTo, NavigateTo, LiftHeight, LiftVelocity, LiftHome, ArmJoints, ArmPose,
     ArmPark, ArmDisableParked, ArmStiffness, GripperCommand, Stop)
@@ -328,12 +378,18 @@ class GripperState(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
 
 
 class NavStatus(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
-    """The navigator: ``status`` (idle, planning, driving, reached, failed), its goal (map frame)
-    and a sentence."""
+    """The navigation: ``status`` (idle, planning, driving, reached, failed; unavailable without
+    navigation), its ``goal`` (in ``frame``: map, or odom for a move_to in odom or base), a
+    sentence, ``mode`` (``navigate_to``, ``move_to`` or ""), and the sensor inputs received
+    (``slam_poses`` fused, ``clouds``)."""
 
     status: str
     goal: Pose2 | None = None
     message: str = ""
+    mode: str = ""
+    frame: str = "map"
+    slam_poses: int = 0
+    clouds: int = 0
 
 
 class Measured(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
@@ -368,14 +424,18 @@ class RobotState(_Msg, tag="state"):
 
 @dataclass(frozen=True)
 class Limits:
-    """Per topic: the largest message (bytes, all frames) and array (elements) accepted."""
+    """Per topic: the largest message (bytes, all frames) and array (elements) accepted;
+    ``name``: where the limit is configured (named in a refusal)."""
 
     max_message_bytes: int = 65536
     max_array_elements: int = 64
+    name: str = ""
 
 
 REQUEST_LIMITS: Final[Limits] = Limits()
 STATE_LIMITS: Final[Limits] = Limits(max_message_bytes=1 << 20, max_array_elements=4096)
+#: A depth cloud's limits (the robot's defaults: 65536 points, float64 fits in 2 MiB).
+CLOUD_LIMITS: Final[Limits] = Limits(max_message_bytes=1 << 21, max_array_elements=3 * 65536)
 
 
 # -- encoding ----------------------------------------------------------------------------------
@@ -386,9 +446,11 @@ _tls = threading.local()
 def _enc_hook(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         frames: list[bytes] = _tls.frames
-        arr = np.ascontiguousarray(obj, dtype="<f8")
+        # float32 stays float32 (a depth cloud: half the bytes); everything else as float64.
+        dtype = "<f4" if obj.dtype == np.float32 else "<f8"
+        arr = np.ascontiguousarray(obj, dtype=dtype)
         frames.append(arr.tobytes())
-        return {"frame": len(frames), "dtype": "<f8", "shape": list(arr.shape)}
+        return {"frame": len(frames), "dtype": dtype, "shape": list(arr.shape)}
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 
@@ -427,7 +489,8 @@ def _dec_hook(tp: type, obj: Any) -> Any:
     count = math.prod(shape)
     if count > limits.max_array_elements:
         raise ValueError(f"{count} elements above the topic's limit of "
-                         f"{limits.max_array_elements}")
+                         f"{limits.max_array_elements}"
+                         + (f" ({limits.name})" if limits.name else ""))
     if index in _tls.used:
         raise ValueError(f"frame {index} used twice")
     _tls.used.add(index)
@@ -439,7 +502,14 @@ def _dec_hook(tp: type, obj: Any) -> Any:
     return np.frombuffer(buf, dtype=dtype).astype(np.float64).reshape(shape)
 
 
+class _Tag(msgspec.Struct):
+    """Only a message's ``type`` (the rest ignored): which limits apply."""
+
+    type: str = ""
+
+
 _REQUEST_DECODER = msgspec.msgpack.Decoder(Request, dec_hook=_dec_hook)
+_TAG_DECODER = msgspec.msgpack.Decoder(_Tag)
 _STATE_DECODER = msgspec.msgpack.Decoder(RobotState, dec_hook=_dec_hook)
 _REPLY_DECODER = msgspec.msgpack.Decoder(Reply, dec_hook=_dec_hook)
 
@@ -451,7 +521,8 @@ def _decode(decoder: msgspec.msgpack.Decoder[Any], frames: Sequence[bytes],
     total = sum(len(f) for f in frames)
     if total > limits.max_message_bytes:
         raise MessageError("message", f"{total} bytes above the topic's limit of "
-                                      f"{limits.max_message_bytes}")
+                                      f"{limits.max_message_bytes}"
+                                      + (f" ({limits.name})" if limits.name else ""))
     _tls.limits, _tls.in_frames, _tls.used = limits, frames, set()
     try:
         msg = decoder.decode(frames[0])
@@ -487,8 +558,10 @@ def _check(value: Any, path: str) -> None:
             v = getattr(value, name)
             sub = f"{path}.{name}" if path else name
             want = shapes.get(name)
-            if want is not None and isinstance(v, np.ndarray) and v.shape != want:
-                raise MessageError(sub, f"shape must be {want}, got {v.shape}")
+            if want is not None and isinstance(v, np.ndarray) and not _shape_ok(v.shape, want):
+                shown = "(" + ", ".join("N" if n < 0 else str(n) for n in want) + (
+                    ",)" if len(want) == 1 else ")")
+                raise MessageError(sub, f"shape must be {shown}, got {v.shape}")
             _check(v, sub)
     elif isinstance(value, dict):
         for k, v in value.items():
@@ -498,10 +571,48 @@ def _check(value: Any, path: str) -> None:
             _check(v, f"{path}[{i}]")
 
 
-def decode_request(frames: Sequence[bytes], limits: Limits = REQUEST_LIMITS) -> Request:
-    """A request (or refuses it with a MessageError naming the field and the limit)."""
-    msg: Request = _decode(_REQUEST_DECODER, frames, limits)
+def _shape_ok(got: tuple[int, ...], want: tuple[int, ...]) -> bool:
+    """``want``'s -1 entries match any length."""
+    return len(got) == len(want) and all(w < 0 or g == w for g, w in zip(got, want, strict=True))
+
+
+def message_type(frames: Sequence[bytes], limits: Limits = REQUEST_LIMITS) -> str:
+    """The ``type`` of a request's header ("" when it cannot be read; the full decode then
+    refuses it). The header frame alone must fit the command limits."""
+    if not frames or len(frames[0]) > limits.max_message_bytes:
+        return ""
+    try:
+        return _TAG_DECODER.decode(frames[0]).type
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return ""
+
+
+def decode_request(frames: Sequence[bytes], limits: Limits = REQUEST_LIMITS,
+                   cloud_limits: Limits = CLOUD_LIMITS) -> Request:
+    """A request (or refuses it with a MessageError naming the field and the limit). A
+    ``depth_cloud`` is held to ``cloud_limits``, every other request to ``limits``."""
+    tag = message_type(frames, limits)
+    msg: Request = _decode(_REQUEST_DECODER, frames,
+                           cloud_limits if tag == "depth_cloud" else limits)
+    if isinstance(msg, DepthCloud) and tag != "depth_cloud":  # cannot happen; never trust it
+        raise MessageError("type", "a depth_cloud must say so in its header")
+    if not isinstance(msg, DepthCloud):
+        _within(msg, frames, limits)
     return msg
+
+
+def _within(msg: Any, frames: Sequence[bytes], limits: Limits) -> None:
+    """Every other request within the command limits (so a header whose ``type`` reads one way
+    to the tag and another to the decoder, a duplicated key, never carries a cloud's size)."""
+    total = sum(len(f) for f in frames)
+    if total > limits.max_message_bytes:
+        raise MessageError("message", f"{total} bytes above the topic's limit of "
+                                      f"{limits.max_message_bytes}")
+    for name in getattr(type(msg), "SHAPES", {}):
+        v = getattr(msg, name)
+        if isinstance(v, np.ndarray) and v.size > limits.max_array_elements:
+            raise MessageError(name, f"{v.size} elements above the topic's limit of "
+                                     f"{limits.max_array_elements}")
 
 
 def decode_state(frames: Sequence[bytes], limits: Limits = STATE_LIMITS) -> RobotState:

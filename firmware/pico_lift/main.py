@@ -12,10 +12,10 @@ import sys
 import time
 
 from board_rp2 import Board
-from lift.app import LiftApp
+from lift.app import PERIOD_MS, WDT_TIMEOUT_MS, LiftApp
 
-PERIOD_MS = 5  # 200 Hz control loop
-WDT_TIMEOUT_MS = 2000  # well under the RP2040's 8.3 s ceiling, far above one loop period
+# PERIOD_MS (5 ms, 200 Hz) and WDT_TIMEOUT_MS (150 ms, the loop's budget) are in lib/lift/app.py,
+# where the host and the simulator read the same numbers.
 MAINT_FLAG = "maint.flag"
 CRASH_FILE = "crash.count"
 CRASH_LIMIT = 3  # consecutive bad boots before staying in maintenance
@@ -77,15 +77,19 @@ def run(board, wdt_reset):
     while True:
         now = time.ticks_ms()
         app.feed(board.usb_read(), now)
-        duty, enable = app.step(now, board.read_counts(), board.estop_input())
+        duty, enable = app.step(now, board.read_counts(), board.estop_input(),
+                                board.bottom_switch())
         board.set_drive(duty, enable)
         out = app.take_output()
         if out:
             board.usb_write(out)
         board.feed_watchdog()
-        if not healthy and time.ticks_diff(now, start) > HEALTHY_MS:
+        # A flash write can take tens of ms: only while the motor is not driven, fed around it.
+        if not healthy and duty == 0 and time.ticks_diff(now, start) > HEALTHY_MS:
             healthy = True
+            board.feed_watchdog()
             _write_count(0)
+            board.feed_watchdog()
         if app.maintenance_requested:
             board.set_drive(0, False)
             with open(MAINT_FLAG, "w") as f:

@@ -10,6 +10,11 @@ software e-stop: a control loop that failed once is not trusted to carry on.
 ``--sim`` points every device at a running ``yor sim``'s endpoints
 (:func:`yor_host.runtime.endpoints.read_sim_endpoints`), refusing when none runs.
 
+Navigation runs in it on the grid of ``[nav.grid]`` (:meth:`NavSetup.from_config`): the fused
+pose starts at the base's odometry origin (the map frame is where the base stood at start-up
+until SLAM places it), the nav (50 Hz), cost map (10 Hz) and mapping (5 Hz) loops run, fed the
+SLAM pose and depth clouds over the network interface.
+
 The network interface (:mod:`yor_host.api`) is served from the running runtime
 (:func:`yor_host.api.runtime_link.api_for`: the ``ApiServer`` over a link around the runtime's
 supervisor, clock and lock), bound per ``[api]`` (loopback by default; any other address only
@@ -30,7 +35,7 @@ from typing import Any
 from yor_host.config import RobotConfig
 from yor_host.runtime.endpoints import Endpoints
 from yor_host.runtime.lock import SingleInstanceLock
-from yor_host.runtime.robot import RobotRuntime
+from yor_host.runtime.robot import NavSetup, RobotRuntime
 from yor_host.runtime.signals import ShutdownSignals
 
 log = logging.getLogger(__name__)
@@ -56,7 +61,7 @@ def run_supervise(cfg: RobotConfig, lock_path: str | Path | None = None,
     """Run the runtime until a signal (or ``max_run_s``), serving the network interface
     (unless ``serve_api`` is False). ``on_start``: called with the running runtime."""
     with SingleInstanceLock(lock_path), ShutdownSignals() as sig:
-        rt = RobotRuntime(cfg, endpoints=endpoints, say=say)
+        rt = RobotRuntime(cfg, endpoints=endpoints, say=say, nav=NavSetup.from_config(cfg))
         try:
             return _run(rt, cfg, sig, status_every_s, max_run_s, say, on_start, serve_api)
         finally:
@@ -82,6 +87,12 @@ def _run(rt: RobotRuntime, cfg: RobotConfig, sig: ShutdownSignals, status_every_
         say(f"supervising: {', '.join(rt.supervisor.subsystems())}; lift on {ep.lift_port} every "
             f"{cfg.safety.control_period_s * 1000:g} ms, base on {ep.base_bus}, arms on "
             f"{ep.arm_buses.get('left')} / {ep.arm_buses.get('right')}; SIGINT/SIGTERM stops")
+        if rt.nav_stack is not None:
+            g, shape = cfg.nav.grid, rt.nav_stack.shape
+            say(f"navigation: grid {shape[1]} x {shape[0]} cells of "
+                f"{cfg.nav.mapping.grid_cell_size:g} m from ({g.origin_x_m:g}, {g.origin_y_m:g}) "
+                f"m (nav.grid), starting at the odometry origin; SLAM and depth over the network "
+                f"interface from {cfg.api.sensor_sources}")
         for name, bus in rt.buses_waiting(1.0).items():
             say(f"{name}: not available ({bus}); retrying, the other subsystems run on")
         if on_start is not None:

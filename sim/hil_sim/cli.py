@@ -16,6 +16,8 @@ import logging
 import os
 import signal
 import time
+from collections.abc import Callable
+from typing import Any
 
 from yor_host.cli.common import (
     EXIT_FAIL,
@@ -195,21 +197,68 @@ def cmd_demo_arms(args: argparse.Namespace) -> int:
     return EXIT_OK if obj["ok"] else EXIT_FAIL
 
 
+# -- yor demo remote (begin) -------------------------------------------------------------------
+def cmd_demo_remote(args: argparse.Namespace) -> int:
+    from hil_sim.remote_demo import remote_lines, run_remote_demo
+
+    r = run_remote_demo(say=progress(not args.json), seed=args.seed, keep=args.keep,
+                        template=args.config)
+    obj = r.to_dict()
+    emit(args, obj, "\n".join(remote_lines(obj)))
+    return EXIT_OK if r.ok else EXIT_FAIL
+# -- yor demo remote (end) ---------------------------------------------------------------------
+
+
 # -- yor sim -----------------------------------------------------------------------------------
+def _sim_client_factory(args: argparse.Namespace) -> Callable[[], Any]:
+    """Makes the sensor feed's RobotClient for the running `yor supervise` ([api] of the config;
+    under CURVE the key pair of the ``sim`` source in the keys directory)."""
+    from yor_client.client import RobotClient
+
+    from yor_host.api.server import keys_dir
+
+    api = load_robot(args).api
+    host = "127.0.0.1" if api.bind in ("0.0.0.0", "::") else api.bind
+    server_key = client_key = None
+    if api.curve:  # a client speaks as its key's name under CURVE: the sim source's pair
+        k = keys_dir()
+        if (k / "server.key").is_file() and (k / "sim.key_secret").is_file():
+            server_key, client_key = k / "server.key", k / "sim.key_secret"
+
+    def make() -> RobotClient:
+        return RobotClient(host, ports={"request": api.request_port, "state": api.state_port,
+                                        "estop": api.estop_port}, timeout_s=0.5,
+                           server_key=server_key, client_key=client_key)
+
+    return make
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
+    """The emulated devices as one coupled robot in real time (hil_sim.live_world), its ground
+    truth (hil_sim.truth), and its SLAM and depth to the running runtime (unless --no-sensors)."""
+    import sys
+    import tempfile
+    from pathlib import Path
+
     import can
 
     from hil_sim.dynamixel import EmulatedDynamixelBus
+    from hil_sim.jaw_coupling import JawCoupling, jaw_servos
+    from hil_sim.live_world import LiveWorld, LiveWorldThread, PicoTruthFile, SensorFeed
     from hil_sim.pico import EmulatedPico
-    from hil_sim.piper import EmulatedArms, EmulatedArmsThread
+    from hil_sim.piper import EmulatedArms
     from hil_sim.socketcand import SocketcandServer
-    from hil_sim.spark import EmulatedBase, EmulatedBaseThread
+    from hil_sim.spark import EmulatedBase
     from hil_sim.swerve_plant import SwervePlant
+    from hil_sim.truth import TRUTH_DEVICE, TruthPublisher
     from yor_host.hal.swerve_config import load_swerve_config
     from yor_host.runtime.endpoints import remove_sim_endpoints, write_sim_endpoints
 
+    robot = load_robot(args)
     firmware = package_path("yor_firmware", "pico_lift")
-    env = {"YOR_SIM_SEED": str(args.seed)}
+    work = tempfile.TemporaryDirectory(prefix="yor-sim-")
+    lift_truth = Path(work.name) / "lift_truth.json"
+    env = {"YOR_SIM_SEED": str(args.seed), "YOR_SIM_TRUTH_PATH": str(lift_truth)}
     stop = {"now": False}
 
     def on_signal(_sig: int, _frame: object) -> None:
@@ -224,48 +273,78 @@ def cmd_sim(args: argparse.Namespace) -> int:
     swerve_cfg = load_swerve_config()
     base = EmulatedBase(buses["swerve"][0], SwervePlant(seed=args.seed), swerve_cfg)
     arms = EmulatedArms(buses["arm_left"][0], buses["arm_right"][0])
+    ids = {"left": robot.arms.left_gripper_id, "right": robot.arms.right_gripper_id}
     pico = EmulatedPico(env=env)
     pico.install_firmware(firmware)
     served = {name: b[1] for name, b in buses.items()}
-    with pico, SocketcandServer(buses=served) as server, EmulatedBaseThread(base), \
-            EmulatedArmsThread(arms), \
-            EmulatedDynamixelBus({1: "XM430-W350", 2: "XM430-W350"}) as grippers:
-        url = server.url("swerve")
-        devices = {
-            "lift": {"kind": "serial", "endpoint": pico.port,
-                     "emulates": "Raspberry Pi Pico running firmware/pico_lift/main.py under "
-                                 "the MicroPython unix port"},
-            "base": {"kind": "can", "endpoint": url,
-                     "emulates": "8 SPARK MAX/Flex controllers (firmware/swerve_can/base.toml) "
-                                 "moving the swerve base plant; --bus accepts this URL"},
-            "arm_left": {"kind": "can", "endpoint": server.url("arm_left"),
-                         "emulates": "AgileX PiPER (left) in YOR's MuJoCo world"},
-            "arm_right": {"kind": "can", "endpoint": server.url("arm_right"),
-                          "emulates": "AgileX PiPER (right) in YOR's MuJoCo world"},
-            "grippers": {"kind": "serial", "endpoint": grippers.port,
-                         "emulates": "U2D2 with two XM430-W350 Dynamixels (IDs 1 left, 2 right)"},
-        }
-        # Where `yor supervise --sim` finds them (removed again when this simulator ends).
-        endpoints_file = write_sim_endpoints(devices)
-        if args.json:
-            print(json.dumps({"devices": devices, "log": str(pico.log_path),
-                              "endpoints_file": str(endpoints_file)}), flush=True)
-        else:
-            print(f"lift: {pico.port}  (yor lift status --port {pico.port})", flush=True)
-            print(f"base: {url}  (yor swerve verify --bus {url})", flush=True)
-            for name in ("arm_left", "arm_right", "grippers"):
-                print(f"{name}: {devices[name]['endpoint']}", flush=True)
-            print(f"endpoints: {endpoints_file}  (yor supervise --sim)", flush=True)
-            print(f"log:  {pico.log_path}; Ctrl-C to stop", flush=True)
-        try:
-            while not stop["now"]:
-                time.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
-        finally:
-            remove_sim_endpoints()
-    for b in (bb for p in buses.values() for bb in p):
-        b.shutdown()
+    truth_pub = TruthPublisher()
+    feed: SensorFeed | None = None
+    try:
+        with pico, SocketcandServer(buses=served) as server, \
+                EmulatedDynamixelBus(jaw_servos(arms.world, ids)) as grippers:
+            live = LiveWorld(base, arms, JawCoupling(arms.world, grippers, ids),
+                             PicoTruthFile(lift_truth), publish=truth_pub.publish)
+            runner = LiveWorldThread(live).start()
+            if not args.no_sensors:
+                feed = SensorFeed(live, _sim_client_factory(args), seed=args.seed,
+                                  obstacles=args.obstacles).start()
+            url = server.url("swerve")
+            devices = {
+                "lift": {"kind": "serial", "endpoint": pico.port,
+                         "emulates": "Raspberry Pi Pico running firmware/pico_lift/main.py under "
+                                     "the MicroPython unix port"},
+                "base": {"kind": "can", "endpoint": url,
+                         "emulates": "8 SPARK MAX/Flex controllers (firmware/swerve_can/base.toml) "
+                                     "moving the swerve base plant; --bus accepts this URL"},
+                "arm_left": {"kind": "can", "endpoint": server.url("arm_left"),
+                             "emulates": "AgileX PiPER (left) in YOR's MuJoCo world"},
+                "arm_right": {"kind": "can", "endpoint": server.url("arm_right"),
+                              "emulates": "AgileX PiPER (right) in YOR's MuJoCo world"},
+                "grippers": {"kind": "serial", "endpoint": grippers.port,
+                             "emulates": f"U2D2 with two XM430-W350 Dynamixels (IDs {ids['left']} "
+                                         f"left, {ids['right']} right) on the MuJoCo jaws"},
+                TRUTH_DEVICE: {"kind": "zmq", "endpoint": truth_pub.url,
+                               "emulates": "ground truth of the coupled world at 100 Hz "
+                                           "(hil_sim.truth.TruthSubscriber)"},
+            }
+            # Where `yor supervise --sim` finds them (removed again when this simulator ends).
+            endpoints_file = write_sim_endpoints(devices)
+            sensors = ("off" if feed is None else
+                       f"SLAM 120 Hz and depth 10 Hz (obstacles {args.obstacles}) to the API of "
+                       "`yor supervise` (sensor source sim)")
+            if args.json:
+                print(json.dumps({"devices": devices, "log": str(pico.log_path),
+                                  "endpoints_file": str(endpoints_file), "sensors": sensors}),
+                      flush=True)
+            else:
+                print(f"lift: {pico.port}  (yor lift status --port {pico.port})", flush=True)
+                print(f"base: {url}  (yor swerve verify --bus {url})", flush=True)
+                for name in ("arm_left", "arm_right", "grippers", TRUTH_DEVICE):
+                    print(f"{name}: {devices[name]['endpoint']}", flush=True)
+                print(f"sensors: {sensors}", flush=True)
+                print(f"endpoints: {endpoints_file}  (yor supervise --sim)", flush=True)
+                print(f"log:  {pico.log_path}; Ctrl-C to stop", flush=True)
+            try:
+                while not stop["now"]:
+                    time.sleep(0.2)
+                    if runner.error is not None or not runner.running:
+                        raise RuntimeError(f"the simulated world stopped: {runner.error!r}")
+            except KeyboardInterrupt:
+                pass
+            finally:
+                remove_sim_endpoints()
+                if feed is not None:
+                    feed.stop()
+                    st = feed.stats
+                    print(f"sensors: {st.slam_sent} SLAM poses and {st.clouds_sent} depth clouds "
+                          f"sent ({st.refused} refused, {st.stale} too old, {st.timeouts} "
+                          f"timeouts), {st.cpu_s:.1f} s CPU", file=sys.stderr, flush=True)
+                runner.stop()
+    finally:
+        truth_pub.close()
+        for b in (bb for p in buses.values() for bb in p):
+            b.shutdown()
+        work.cleanup()
     return EXIT_OK
 
 
@@ -297,6 +376,13 @@ def cmd_faults(args: argparse.Namespace) -> int:
     rows = run_matrix(robot, trials=args.trials, seed=args.seed, progress=say)
     rows += run_base_matrix(robot, trials=args.trials, seed=args.seed, progress=say)
     rows += run_arms_matrix(robot, trials=args.trials, seed=args.seed, progress=say)
+    # -- yor faults --processes (begin) --
+    if args.processes:  # the kill -9 rows: three processes, measured on yor sim's ground truth
+        from hil_sim.remote_demo import process_rows, run_process_faults
+
+        say("process-level rows: yor sim, yor supervise --sim and a client; kill -9 of each")
+        rows += process_rows(run_process_faults(say=say, seed=args.seed, template=args.config))
+    # -- yor faults --processes (end) --
     dicts = [r.to_dict() for r in rows]
     ok = all(r.ok for r in rows)
 
@@ -358,6 +444,16 @@ def register(sub: Subparsers) -> None:
     dv.add_argument("--png", metavar="FILE", help="save the cost map with the paths")
     dv.set_defaults(func=cmd_demo_avoid)
 
+    # -- yor demo remote (begin) --
+    dr = dsub.add_parser("remote", help="the three-process run: yor sim, yor supervise --sim and "
+                                        "a client; every result on the simulator's ground truth")
+    add_common(dr)
+    dr.add_argument("--seed", type=int, default=0, help="plant variation seed (default 0)")
+    dr.add_argument("--keep", action="store_true",
+                    help="keep the working directory (configuration, logs) and print its path")
+    dr.set_defaults(func=cmd_demo_remote)
+    # -- yor demo remote (end) --
+
     mp = sub.add_parser("map", help="map the simulated room and save the cost map with the "
                                     "planned tally legs (PNG)")
     add_common(mp)
@@ -366,9 +462,14 @@ def register(sub: Subparsers) -> None:
     mp.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
     mp.set_defaults(func=cmd_map)
 
-    sim = sub.add_parser("sim", help="run the emulated devices until interrupted")
+    sim = sub.add_parser("sim", help="run the emulated devices as one simulated robot in real "
+                                     "time until interrupted (ground truth, SLAM and depth)")
     add_common(sim)
-    sim.add_argument("--seed", type=int, default=0, help="plant variation seed")
+    sim.add_argument("--seed", type=int, default=0, help="plant variation and sensor noise seed")
+    sim.add_argument("--no-sensors", action="store_true",
+                     help="do not send SLAM poses and depth clouds to `yor supervise`")
+    sim.add_argument("--obstacles", choices=("tally", "none"), default="tally",
+                     help="the navigation obstacles the depth camera sees (default tally)")
     sim.set_defaults(func=cmd_sim)
 
     fl = sub.add_parser("faults", help="run every fault against every subsystem in simulation")
@@ -379,4 +480,7 @@ def register(sub: Subparsers) -> None:
                     help="instead: randomized commands and faults for --soak-seconds")
     fl.add_argument("--soak-seconds", type=float, default=3600.0, metavar="S",
                     help="simulated duration of the soak (default one hour)")
+    fl.add_argument("--processes", action="store_true",  # yor faults --processes
+                    help="also the process-level rows: kill -9 of a client and of yor supervise "
+                         "(one trial each, three processes, on the simulator's ground truth)")
     fl.set_defaults(func=cmd_faults)

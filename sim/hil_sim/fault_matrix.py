@@ -23,11 +23,12 @@ from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, ClassVar, TypeVar
 
+from yor_lift_fw import app as fwapp
 from yor_lift_fw import control as fwcontrol
 
 from hil_sim.faults import SERIAL_FAULTS, FaultSpec, serial_injectors
 from hil_sim.lift_demo import home
-from hil_sim.lockstep import LiftLockstep
+from hil_sim.lockstep import FIRMWARE_PERIOD_MS, LiftLockstep
 from hil_sim.port_tap import PortTap
 from yor_host.commands import LIFT_STOP, LiftCommand, Source
 from yor_host.config import RobotConfig
@@ -67,6 +68,58 @@ def _matrix_severity(spec: FaultSpec) -> FaultSpec:
     return spec
 
 
+# --- lift rows: the firmware hang (helper "firmware") ------------------------------------------
+class _HungFirmware:
+    """Stands in for the board's LiftApp while its loop is hung: frames are not read, nothing is
+    sent, and the outputs keep what the last step set (the PWM keeps running). The hardware
+    watchdog, WDT_TIMEOUT_MS after the last feed, resets the board: motor off, a new boot that
+    reports ``watchdog_reset``."""
+
+    def __init__(self, sim: Any) -> None:
+        self.sim = sim
+        self.hung_ms = 0
+        self.held = (sim.duty, sim.enable)
+
+    def feed(self, data: bytes, now_ms: int) -> None:
+        return None
+
+    def take_output(self) -> bytes:
+        return b""
+
+    def step(self, now_ms: int, counts: int, estop_in: bool) -> tuple[int, bool]:
+        self.hung_ms += FIRMWARE_PERIOD_MS
+        if self.hung_ms < fwapp.WDT_TIMEOUT_MS:
+            return self.held
+        sim = self.sim
+        sim.reset_board()
+        sim.app.ctl.faults |= fwcontrol.F_WDT_RESET  # as main.py boots after a watchdog reset
+        return sim.duty, sim.enable
+
+
+@dataclass(frozen=True)
+class FirmwareHang(FaultSpec):
+    """The Pico's loop stops (one shot): only its hardware watchdog ends it."""
+
+    def __post_init__(self) -> None:
+        return None
+
+    @property
+    def one_shot(self) -> bool:
+        return True
+
+    def apply(self, sim: Any, now: float) -> None:
+        sim.app = _HungFirmware(sim)
+
+    def clear(self, sim: Any, now: float) -> None:
+        return None
+
+
+FIRMWARE_HANG = FirmwareHang(
+    "firmware_hang", "hang", {}, "lift.board",
+    f"the Pico's loop hangs mid-move (PWM kept); its {fwapp.WDT_TIMEOUT_MS} ms hardware "
+    "watchdog resets it")
+# --- end of the firmware-hang rows -------------------------------------------------------------
+
 LIFT_FAULTS: tuple[FaultSpec | SupervisorFault, ...] = (
     *(_matrix_severity(f) for f in SERIAL_FAULTS),
     SupervisorFault("command_stream_stops", "operator_silent",
@@ -74,6 +127,7 @@ LIFT_FAULTS: tuple[FaultSpec | SupervisorFault, ...] = (
     SupervisorFault("estop_hardware", "estop_hw",
                     "the e-stop loop opens (read by the Pico, reported to the host)"),
     SupervisorFault("estop_software", "estop_sw", "a software e-stop request"),
+    FIRMWARE_HANG,
 )
 
 

@@ -36,16 +36,22 @@ import numpy as np
 import numpy.typing as npt
 
 from hil_sim.arms_demo import ArmsSim
-from hil_sim.dynamixel import EmulatedDynamixelBus, EmulatedServo, JawModel
+from hil_sim.dynamixel import EmulatedDynamixelBus
+from hil_sim.jaw_coupling import (  # noqa: F401  (the coupling's constants, re-exported)
+    POSITION_GAIN_MA_PER_RAD,
+    SIDES,
+    TORQUE_N_M_PER_A,
+    VELOCITY_GAIN_MA_PER_RAD_S,
+    JawCoupling,
+    jaw_servos,
+)
 from yor_host.commands import ArmCommand, GripperCommand, Source
 from yor_host.config import ceilings
-from yor_host.hal import gripper as g
 from yor_host.hal.gripper import GripperDriver
 from yor_host.safety.gripper import GripperSubsystem, build_grippers
 from yor_host.safety.session import build_supervisor
 
 FloatArray = npt.NDArray[np.float64]
-SIDES: tuple[str, str] = ("left", "right")
 
 BOX_POS = (0.40, 0.0, 0.81)  # box origin in the world; bottom on the table top (0.72 m)
 WALL_Y_M = 0.176  # side walls' centre planes, box frame
@@ -60,11 +66,6 @@ OPEN_RAD = 0.4  # jaw opening for the approach [rad]
 GRIP_CURRENT_MA = 450.0  # goal current of the close: the grip force limit
 OPEN_CURRENT_MA = 600.0  # goal current of the open (the shipped arms.grip_current_ma: the most)
 CLOSED_RAD = -0.1  # the close's goal: beyond where the fingers meet, so it always squeezes
-# XM430-W350: 4.1 N*m stall at 2.3 A (12 V) -> torque constant; the servo's position loop,
-# lumped (the emulator's 10000 mA/rad softened so the 200 Hz zero-order hold stays stable).
-TORQUE_N_M_PER_A = 4.1 / 2.3
-POSITION_GAIN_MA_PER_RAD = 3000.0
-VELOCITY_GAIN_MA_PER_RAD_S = 20.0
 GRIPPER_POLL_S = 0.05  # 20 Hz reads of each gripper (the runtime's 50 Hz is not needed here)
 HOST_DEAD_S = 1.0  # watched after the host is killed, holding the box
 MIN_GAIN_M = 0.03
@@ -137,47 +138,32 @@ def _quat_down(side: str) -> FloatArray:
     return q
 
 
-def _gid(m: mujoco.MjModel, name: str) -> int:
-    i = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name))
-    if i < 0:
-        raise ValueError(f"model has no geom {name!r}")
-    return i
-
-
 class Grippers:
     """Both grippers' servos on one emulated U2D2, the host's gripper subsystems on it (added to
-    the arms' supervisor: one supervisor for all four), coupled to the MuJoCo jaws."""
+    the arms' supervisor: one supervisor for all four), coupled to the MuJoCo jaws by a
+    :class:`hil_sim.jaw_coupling.JawCoupling`."""
 
     def __init__(self, sim: ArmsSim) -> None:
         self.sim = sim
-        m = sim.world.model
         arms = sim.cfg.arms
         self.ids = {"left": arms.left_gripper_id, "right": arms.right_gripper_id}
         self.drivers: dict[str, GripperDriver] = {}
-        self.jaw_qpos: dict[str, int] = {}
-        self.jaw_dof: dict[str, int] = {}
-        self.tau: dict[str, float] = {s: 0.0 for s in SIDES}
-        self.moving_geom = {s: _gid(m, f"{s}_moving_jaw_col") for s in SIDES}
-        self.fixed_geom = {s: _gid(m, f"{s}_fixed_jaw_col") for s in SIDES}
-        box = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "box"))
-        self.box_geoms = {i for i in range(m.ngeom) if int(m.geom_bodyid[i]) == box}
-        servos: dict[int, EmulatedServo] = {}
-        for s in SIDES:
-            j = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{s}_gripper"))
-            self.jaw_qpos[s] = int(m.jnt_qposadr[j])
-            self.jaw_dof[s] = int(m.jnt_dofadr[j])
-            q0 = float(sim.world.data.qpos[self.jaw_qpos[s]])
-            servos[self.ids[s]] = EmulatedServo(self.ids[s], g.MODEL_BY_NAME["XM430-W350"],
-                                                JawModel(initial_rad=q0))
+        servos = jaw_servos(sim.world, self.ids)
         # The servos on the simulation's clock: the lock-step run is slower than the wall clock
         # in places (IK solves), which must not look like a silent host to the Bus Watchdog.
         self.bus = EmulatedDynamixelBus(servos, clock=lambda: sim.t).start()
+        self.jaws = JawCoupling(sim.world, self.bus, self.ids)
         self.host_bus, self.subs = build_grippers(arms, self.bus.port,
                                                   poll_period_s=GRIPPER_POLL_S)
         for s in SIDES:
             self.drivers[s] = self.subs[f"gripper_{s}"].driver
         # One supervisor for the arms and the grippers (the arms' configuration and subsystems).
         sim.sup = build_supervisor(sim.cfg, [*sim.subs.values(), *self.subs.values()])
+
+    @property
+    def tau(self) -> dict[str, float]:
+        """The jaw torques last written [N*m]."""
+        return self.jaws.tau
 
     def connect(self) -> None:
         for d in self.drivers.values():
@@ -200,57 +186,19 @@ class Grippers:
         self.bus.stop()
 
     def jaw(self, side: str) -> float:
-        return float(self.sim.world.data.qpos[self.jaw_qpos[side]])
+        return self.jaws.jaw(side)
 
     def update(self) -> None:
         """The servo's current-limited position loop on the MuJoCo jaw (once per tick)."""
-        d = self.sim.world.data
-        bus = self.bus
-        for s in SIDES:
-            with bus.lock:
-                servo = bus.servo(self.ids[s])
-                mode = servo.register(g.ADDR_OPERATING_MODE)
-                on = servo.torque_enabled and mode == g.MODE_CURRENT_BASED_POSITION
-                unit = servo.model.current_unit_ma or 1.0
-                limit = servo.register(g.ADDR_CURRENT_LIMIT) * unit
-                ceiling = min(abs(servo.register(g.ADDR_GOAL_CURRENT)) * unit, limit)
-                goal_ticks = servo.register(g.ADDR_GOAL_POSITION)
-            if goal_ticks >= 1 << 31:
-                goal_ticks -= 1 << 32
-            goal = (goal_ticks - 2048) * g.RAD_PER_TICK
-            theta = self.jaw(s)
-            omega = float(d.qvel[self.jaw_dof[s]])
-            if on:
-                demand = (POSITION_GAIN_MA_PER_RAD * (goal - theta)
-                          - VELOCITY_GAIN_MA_PER_RAD_S * omega)
-                current = max(-ceiling, min(ceiling, demand))
-            else:
-                current = 0.0
-            self.tau[s] = current / 1000.0 * TORQUE_N_M_PER_A
-            self.sim.world.set_gripper_torque(s, self.tau[s])  # type: ignore[arg-type]
+        self.jaws.update()
 
     def contacts(self) -> dict[str, tuple[bool, bool]]:
         """Per arm: (moving jaw touches the box, fixed jaw touches the box)."""
-        d = self.sim.world.data
-        out = {s: [False, False] for s in SIDES}
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom[0]), int(c.geom[1])
-            for a, b in ((g1, g2), (g2, g1)):
-                if b not in self.box_geoms:
-                    continue
-                for s in SIDES:
-                    if a == self.moving_geom[s]:
-                        out[s][0] = True
-                    if a == self.fixed_geom[s]:
-                        out[s][1] = True
-        return {s: (v[0], v[1]) for s, v in out.items()}
+        return self.jaws.contacts()
 
     def tell_servo(self) -> None:
         """A MuJoCo jaw stalled on the box: the emulated servo gets it as its object."""
-        for s, (moving, _fixed) in self.contacts().items():
-            if moving:
-                self.bus.place_object(self.ids[s], self.jaw(s))
+        self.jaws.tell_servo()
 
 
 def _box_qpos(sim: ArmsSim) -> tuple[int, int]:

@@ -150,6 +150,7 @@ class EmulatedPico:
             raise PicoError("the emulated Pico is already started")
         if self.micropython is None:
             self.micropython = find_micropython()
+        self.hang_path.unlink(missing_ok=True)  # a stale firmware-hang request (hook below)
         self._master, self._slave, self._port = open_raw_pty()
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "ab", buffering=0)  # closed in stop()
@@ -226,6 +227,19 @@ class EmulatedPico:
                 self._changed.wait(remaining)
         return True
 
+    # -- fault injection: a hung firmware (the YOR firmware-hang hook) -------------------------
+
+    @property
+    def hang_path(self) -> Path:
+        """The request file ``hil_sim/mp/simhw.py`` looks for (``YOR_SIM_HANG_PATH``)."""
+        return self.flash_dir.parent / f"{self.flash_dir.name}.hang"
+
+    def hang_firmware(self) -> None:
+        """Make the running firmware stop servicing its loop, within one truth period (20 ms):
+        stuck inside a hardware access, the PWM keeping its last duty, until the hardware
+        watchdog resets the board (``simhw.hang``). One shot: the next boot runs normally."""
+        self.hang_path.write_text("hang\n")
+
     # -- internals --------------------------------------------------------------------------------
 
     def _argv(self, phase: str) -> list[str]:
@@ -244,6 +258,7 @@ class EmulatedPico:
         env = dict(os.environ)
         env.update(self.env)
         env["MICROPYPATH"] = f"{self.sim_path}{os.pathsep}lib"
+        env.setdefault("YOR_SIM_HANG_PATH", str(self.hang_path))  # firmware-hang hook
         log = self._log
         if log is not None:
             stamp = time.strftime("%H:%M:%S")

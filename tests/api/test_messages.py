@@ -33,6 +33,12 @@ EXAMPLES: list[Any] = [
     m.Stop(**C, subsystems=["lift"]),
     m.Enable(seq=2, stamp_s=1.0, source="cli", subsystems=["lift"]),
     m.Reset(seq=3, stamp_s=1.0, source="cli"), m.EStop(seq=4, stamp_s=1.0, reason="test"),
+    # Sensor inputs (tests/api/test_sensors.py): a cloud's float32 points stay float32 on the wire.
+    m.SlamPose(seq=5, stamp_s=1.0, source="slam", age_s=0.01, position_m=np.array([1.0, 2, 0]),
+               quat_wxyz=np.array([1.0, 0, 0, 0]), ok=False, loop_closure=True),
+    m.DepthCloud(seq=6, stamp_s=1.0, source="camera", age_s=0.05,
+                 points_camera=np.arange(24, dtype=np.float32).reshape(8, 3),
+                 base_t_camera=np.eye(4)),
 ]
 
 

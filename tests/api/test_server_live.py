@@ -96,8 +96,9 @@ def test_an_expired_lease_brings_the_lift_to_its_stop(ready: LiftRobot) -> None:
     try:
         c.acquire("cli", ["lift"], timeout_s=0.3, renew=False)  # a client that then goes silent
         c.enable(["lift"])
-        c.lift_velocity(0.02)
-        c.wait_for(lambda s: s.lift is not None and s.lift.velocity_mps > 0.015, 2.0, "rising")
+        # 10 mm/s: under the homing speed, the firmware's cap above the travel explored so far.
+        c.lift_velocity(0.01)
+        c.wait_for(lambda s: s.lift is not None and s.lift.velocity_mps > 0.007, 2.0, "rising")
         t_cmd = time.monotonic()
         # The standing velocity is re-submitted while the lease lives (longer than the
         # supervisor's 0.25 s command watchdog)...
@@ -211,3 +212,30 @@ def test_state_stream_rate(ready: LiftRobot) -> None:
         last = c.state(newer_than=first.seq)
         rate = (last.seq - first.seq) / (last.stamp_s - first.stamp_s)
         assert rate >= 90.0, rate  # configured at 100 Hz
+
+
+def test_a_renewal_refused_for_another_reason_keeps_the_lease_renewed(ready: LiftRobot) -> None:
+    """One renewal refused as stale (a client stalled for a moment) must not end the client's
+    renewals: the lease outlives many of its timeouts and commands are still accepted."""
+    r = ready
+    c = RobotClient(**r.client_kwargs()).connect()
+    try:
+        c.acquire("cli", ["lift"], timeout_s=0.3)
+        real = c._next
+        calls = {"n": 0}
+
+        def stale_once() -> dict[str, object]:
+            d = real()
+            calls["n"] += 1
+            if calls["n"] == 1:  # the first renewal: stamped 10 s before the lease's freshest
+                d["stamp_s"] = float(d["stamp_s"]) - 10.0  # type: ignore[arg-type]
+            return d
+
+        c._next = stale_once  # type: ignore[method-assign]
+        time.sleep(1.2)  # four lease timeouts
+        assert isinstance(c.renew_error, RefusedError) and c.renew_error.field != "lease"
+        assert calls["n"] >= 4
+        assert c.lease in r.server.leases
+        assert c.stop().status == "accepted"  # the lease is live
+    finally:
+        c.close()

@@ -207,8 +207,14 @@ def test_navigation_goals_reach_the_runtimes_navstack_and_its_phase_is_the_nav_s
         assert nav.goal is not None and (nav.goal.x_m, nav.goal.y_m, nav.goal.yaw_rad) == (
             pytest.approx(1.0), pytest.approx(0.5), pytest.approx(0.3))
         assert link.state().subsystems["nav"].state == "planning"
-        with pytest.raises(Exception, match="MoveTo"):
-            link.navigate("navigator", "move_to", 0.1, 0.0, 0.0, "base")
+        # A move_to (the position controller) replaces the planned goal (tests/runtime/
+        # test_move_to.py drives one); the next navigate_to replaces it in turn.
+        link.navigate("navigator", "move_to", 0.1, 0.0, 0.0, "base")
+        nav = link.state().nav
+        assert nav is not None and nav.status == "driving" and nav.mode == "move_to"
+        assert rt.nav_stack.navigator.goal is None
+        link.navigate("navigator", "navigate_to", 1.0, 0.5, 0.3)
+        assert link.state().nav.mode == "navigate_to"  # type: ignore[union-attr]
         with pytest.raises(Exception, match="x_m"):
             link.navigate("navigator", "navigate_to", math.nan, 0.0, 0.0)
         link.cancel_navigation()

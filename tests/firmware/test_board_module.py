@@ -389,6 +389,7 @@ def test_a_watchdog_reset_is_reported_on_the_next_boot_only(tmp_path: Path) -> N
         os.environ,
         MICROPYPATH=os.pathsep.join([str(MP_DIR), str(LIB_DIR)]),
         YOR_SIM_RESET_CAUSE_FILE=str(tmp_path / "cause"),
+        YOR_SIM_WDT_EXACT="1",  # the 1 ms watchdog as asked (the emulator's floor is 1 s)
     )
     runs = []
     for arg in ("starve", "run", "run"):

@@ -4,6 +4,7 @@ Dynamixel bus on a pty: model check, current units, grip detection, hardware err
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable, Iterator
 
@@ -417,3 +418,103 @@ def test_a_restarting_host_adopts_a_squeezing_servo_without_letting_go(
         other.connect()
     assert servo.torque_enabled and servo.torque_offs == offs
     other.disconnect()
+
+
+# -- the waiting port handler (hal/gripper_bus.py) ---------------------------------------------
+def test_the_waiting_port_handler_changes_only_how_a_read_waits() -> None:
+    """Every byte on the wire and every timeout stay the SDK's: only readPort is replaced."""
+    import dynamixel_sdk as dxl
+
+    own = {k for k, v in vars(g.WaitingPortHandler).items() if callable(v)}
+    assert own == {"readPort"}
+    assert issubclass(g.WaitingPortHandler, dxl.PortHandler)
+
+
+def test_a_timed_out_read_sleeps_instead_of_spinning(bus: emu.EmulatedDynamixelBus) -> None:
+    """A silent ID: the SDK's packet timeout (~34 ms) passes as before, but asleep in select:
+    the SDK's own PortHandler spends it polling the port (a core's worth of CPU)."""
+    import dynamixel_sdk as dxl
+
+    ph = dxl.PacketHandler(2.0)
+
+    def timed_out_ping(port: object) -> tuple[float, float]:
+        wall0, cpu0 = time.perf_counter(), time.thread_time()
+        _model, result, _err = ph.ping(port, 9)
+        assert result == dxl.COMM_RX_TIMEOUT
+        return time.perf_counter() - wall0, time.thread_time() - cpu0
+
+    waiting = g.WaitingPortHandler(bus.port)
+    assert waiting.setBaudRate(57600)
+    try:
+        runs = [timed_out_ping(waiting) for _ in range(3)]
+    finally:
+        waiting.closePort()
+    for wall, cpu in runs:
+        assert 0.030 <= wall < 1.0  # the SDK's timeout, 2 x 16 ms + 2 ms + the bytes (loaded)
+        assert cpu < 0.3 * wall, f"{cpu * 1e3:.1f} ms of CPU in a {wall * 1e3:.1f} ms timeout"
+    spinning = dxl.PortHandler(bus.port)
+    assert spinning.setBaudRate(57600)
+    try:
+        wall, cpu = timed_out_ping(spinning)
+    finally:
+        spinning.closePort()
+    print(f"timed-out ping: waiting {runs[-1][1] * 1e3:.2f} ms CPU in {runs[-1][0] * 1e3:.1f} ms;"
+          f" SDK's {cpu * 1e3:.2f} ms CPU in {wall * 1e3:.1f} ms")
+    assert cpu > max(c for _w, c in runs)  # the reference spins: the comparison can fail
+
+
+def test_a_reply_in_pieces_is_read_whole_and_a_short_one_ends_at_the_deadline() -> None:
+    import threading
+
+    from hil_sim.pty_port import close_fds, open_raw_pty
+
+    master, slave, path = open_raw_pty()
+    ph = g.WaitingPortHandler(path)
+    try:
+        assert ph.setBaudRate(57600)
+        reply = bytes(range(1, 31))
+
+        def write_in_pieces() -> None:
+            os.write(master, reply[:7])
+            time.sleep(0.01)
+            os.write(master, reply[7:])
+
+        ph.setPacketTimeoutMillis(2000.0)
+        writer = threading.Thread(target=write_in_pieces)
+        t0 = time.perf_counter()  # before the writer starts: its 10 ms gap lies inside
+        writer.start()
+        got = ph.readPort(len(reply))
+        elapsed = time.perf_counter() - t0
+        writer.join()
+        assert got == reply
+        assert 0.008 <= elapsed < 1.0  # woke for the second piece, not at the 2 s deadline
+        os.write(master, reply[:5])  # a reply cut short
+        ph.setPacketTimeoutMillis(40.0)
+        t0 = time.perf_counter()
+        got = ph.readPort(len(reply))
+        elapsed = time.perf_counter() - t0
+        assert got == reply[:5]
+        assert 0.035 <= elapsed < 1.0  # what arrived, at the packet's deadline
+        ph.packet_timeout = 0  # no deadline (the SDK's state after a timeout): at once
+        t0 = time.perf_counter()
+        assert ph.readPort(4) == b""
+        assert time.perf_counter() - t0 < 0.5
+    finally:
+        ph.closePort()
+        close_fds(master, slave)
+
+
+
+def test_a_reply_of_the_wrong_length_is_never_taken_as_the_data(
+        bus: emu.EmulatedDynamixelBus, driver: GripperDriver) -> None:
+    """A late reply to an earlier request arriving in place of this one's (a valid status from
+    the same ID, of another length) is a corrupt reply, retried: the SDK's readTxRx would slice
+    it and return the wrong bytes as the value."""
+    good = driver.read_state()
+    bus.misplaced_replies(1)
+    again = driver.read_state()  # the retry's reply is the right one
+    assert driver.stats.corrupt_replies == 1 and driver.stats.retries == 1
+    assert again.torque_enabled == good.torque_enabled
+    bus.misplaced_replies(2)
+    with pytest.raises(g.GripperCommError, match="corrupt replies"):
+        driver.read_state()

@@ -229,6 +229,9 @@ def test_an_escape_from_the_machinery_is_recorded_and_reported() -> None:
 
     loop = FixedRateLoop("rt", 0.005, step, on_error=reported.append)
     loop.start()
+    deadline = time.monotonic() + 5.0
+    while loop.alive and time.monotonic() < deadline:  # the first step ends the thread
+        time.sleep(0.005)
     assert loop.stop(timeout=1.0)
     assert isinstance(loop.failure, SystemExit) and reported == [loop.failure]
     assert not loop.alive

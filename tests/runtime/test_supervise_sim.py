@@ -247,7 +247,8 @@ def test_a_client_drives_yor_supervise_sim_and_a_killed_client_stops_the_robot(
                           ("arm_right", "q"), ("gripper_left", "position_rad"),
                           ("gripper_right", "position_rad")):
             assert key in obj[name], (name, obj[name])  # type: ignore[operator]
-        assert obj["nav"]["state"] == "unavailable"  # type: ignore[index]
+        # Navigation runs on robot.toml's [nav.grid], no goal yet.
+        assert obj["nav"]["state"] == "idle", obj["nav"]  # type: ignore[index]
         sup_text = (tmp_path / "supervise.log").read_text()
         assert "network interface: request tcp://127.0.0.1:" + str(ports["request"]) in sup_text
 

@@ -31,7 +31,7 @@ KNOWN_GAP = "swapped_id_drive_azimuth"  # see test_a_run_time_drive_azimuth_swap
 @pytest.fixture(scope="module")
 def rows() -> Iterator[dict[str, dict[str, Any]]]:
     logging.getLogger("yor_host.safety").setLevel(logging.ERROR)
-    result = run_base_matrix(CFG, trials=2, seed=5)
+    result = run_base_matrix(CFG, trials=1, seed=5)  # every fault once; `yor faults`: 5 trials
     assert all(isinstance(r, BaseRow) and r.subsystem == "base" for r in result)
     yield {r.fault: r.to_dict() for r in result}
     logging.getLogger("yor_host.safety").setLevel(logging.NOTSET)

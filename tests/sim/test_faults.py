@@ -379,8 +379,10 @@ def test_every_lift_fault_spec_applies_and_clears_and_the_link_recovers(cfg: Lif
             client.spin(0.1)
             if drv.telemetry is not None and not drv.telemetry.homed:
                 client.command(drv.home)
+        # 40 s of simulated time: the first ascent after (re-)homing runs at homing speed above
+        # the travel explored so far (the firmware's check that the travel matches the column).
         client.wait_until(lambda: drv.telemetry is not None and drv.telemetry.state == "idle",
-                          20.0, f"idle after {spec.name}")
+                          40.0, f"idle after {spec.name}")
         client.spin(0.3)
     restarts = drv.events.board_restarts
     client.command(lambda now: drv.move_to_travel(0.3, now))

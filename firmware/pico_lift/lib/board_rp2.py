@@ -25,6 +25,10 @@ R_EN_PIN = const(6)
 L_EN_PIN = const(7)
 ESTOP_PIN = const(8)  # NC e-stop loop to GND, pull-up: high = loop open = stop
 MAINT_PIN = const(9)  # MAINT jumper to GND, pull-up: low at boot = maintenance
+# Optional bottom limit switch (docs/wiring.md): a normally-open contact to GND that closes in the
+# last millimetre of travel, pull-up: low = at the bottom. None = not fitted (the default); set
+# it (GP10 is free) when one is wired, and homing then takes the switch as its evidence.
+BOTTOM_SWITCH_PIN: int | None = None
 LED_PIN = const(25)
 
 DUTY_FULL = const(10000)  # full-scale duty, same scale as lift.control (1/10000)
@@ -108,6 +112,9 @@ class Board:
             pwm.freq(PWM_FREQ_HZ)
         self._estop = Pin(ESTOP_PIN, Pin.IN, Pin.PULL_UP)
         self._maint = Pin(MAINT_PIN, Pin.IN, Pin.PULL_UP)
+        self._bottom: machine.Pin | None = None
+        if BOTTOM_SWITCH_PIN is not None:
+            self._bottom = Pin(BOTTOM_SWITCH_PIN, Pin.IN, Pin.PULL_UP)
         self._led = Pin(LED_PIN, Pin.OUT, value=1)  # on: firmware running
         enc_a = Pin(ENC_A_PIN, Pin.IN, Pin.PULL_UP)
         Pin(ENC_B_PIN, Pin.IN, Pin.PULL_UP)
@@ -166,6 +173,15 @@ class Board:
             self._lpwm.duty_u16(level)
         self._r_en.value(1)
         self._l_en.value(1)
+
+    def bottom_switch(self) -> bool | None:
+        """True while the bottom limit switch is closed (GP low); None when none is fitted.
+
+        Normally open, so a broken wire reads "not at the bottom": homing then faults instead of
+        taking a stall for the end stop."""
+        if self._bottom is None:
+            return None
+        return self._bottom.value() == 0
 
     def estop_input(self) -> bool:
         """True when the e-stop loop is open (pressed, or a broken wire): GP8 reads high."""

@@ -58,13 +58,18 @@ class Rig:
         self.max_speed = 0.0
         self.duty = 0
         self.enable = False
+        self.bottom = None  # a bottom limit switch: a function of the plant -> closed, or None
 
     def run(self, ms, until=None):
         t = 0
         while t < ms:
             self.plant.step(PERIOD_MS / 1000.0, self.duty / control.DUTY_FULL, self.enable)
             self.now = ticks.add(self.now, PERIOD_MS)
-            self.duty, self.enable = self.ctl.step(self.now, self.plant.counts(), self.estop)
+            if self.bottom is None:
+                self.duty, self.enable = self.ctl.step(self.now, self.plant.counts(), self.estop)
+            else:
+                self.duty, self.enable = self.ctl.step(self.now, self.plant.counts(), self.estop,
+                                                       self.bottom(self.plant))
             v = abs(self.plant.vel)
             if v > self.max_speed:
                 self.max_speed = v

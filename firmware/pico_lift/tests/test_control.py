@@ -43,7 +43,7 @@ def test_targets_outside_the_soft_limits_are_refused():
 def test_velocity_mode_stops_at_the_soft_limit():
     r = Rig()
     r.home()
-    t_end = 30000
+    t_end = 60000  # the first ascent after homing is at homing speed above the explored travel
     t = 0
     while t < t_end:
         r.ctl.set_velocity(30000, r.now)

@@ -17,13 +17,21 @@ Navigation goals go to an optional :class:`Navigation` (the runtime's NavStack),
 (the runtime's navigation has a lock of its own, never held with the supervisor's, so mapping
 never holds up the supervisor). :mod:`yor_host.api.runtime_link` builds this link around a
 ``RobotRuntime`` (``yor supervise``).
+
+Sensor inputs (the SLAM pose, depth clouds) go to an optional :class:`Sensors`:
+:meth:`SupervisorLink.feed_slam` / :meth:`SupervisorLink.feed_cloud` check the sender (one of
+``sensor_sources``), the declared latency (``0 <= age_s <= sensor_age_max_s``) and the geometry
+(a unit quaternion within 1 %, a rigid 4x4 camera pose), then stamp the measurement with the
+link's clock on arrival minus ``age_s`` (the sender's clock is never used for control).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Final, Protocol
 
+import numpy as np
 from yor_client.messages import Measured, RobotState, SubsystemStatus
 
 from yor_host.commands import Source
@@ -31,11 +39,18 @@ from yor_host.core.clock import Clock
 from yor_host.core.errors import CommandError, RefusedError
 from yor_host.safety.supervisor import Supervisor
 
-__all__ = ["DEFAULT_SOURCES", "LockLike", "Navigation", "SupervisorLink", "measure_lift"]
+__all__ = ["DEFAULT_SENSOR_SOURCES", "DEFAULT_SOURCES", "LockLike", "Navigation", "Sensors",
+           "SupervisorLink", "measure_lift"]
 
 #: Source names and their supervisor source when the configuration names none.
 DEFAULT_SOURCES: Final[dict[str, str]] = {"cli": "teleop", "teleop": "teleop",
                                           "navigator": "navigation", "policy": "policy"}
+#: Sensor source names when the configuration names none (robot.toml's [api] sensor_sources).
+DEFAULT_SENSOR_SOURCES: Final[tuple[str, ...]] = ("slam", "camera", "sim")
+QUAT_NORM_TOLERANCE: Final[float] = 0.01  # |1 - |q|| above this: not a unit quaternion
+RIGID_TOLERANCE: Final[float] = 1e-3  # base_t_camera's rotation: |R^T R - I| and |det R - 1|
+_BOTTOM: Final = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3: Final = np.eye(3)
 _KINDS: Final[dict[str, Source]] = {"teleop": Source.TELEOP, "navigation": Source.NAVIGATION,
                                     "policy": Source.POLICY}
 
@@ -61,6 +76,18 @@ class Navigation(Protocol):
         """Stop navigating (the base decelerates through the supervisor)."""
 
 
+class Sensors(Protocol):
+    """What the link needs to hand sensor inputs to the runtime's navigation (stamped already:
+    ``stamp_s`` on the link's clock)."""
+
+    def slam(self, position_m: Any, quat_wxyz: Any, stamp_s: float, ok: bool,
+             loop_closure: bool) -> str:
+        """One SLAM base pose in the map frame (unit quaternion); a short verdict."""
+
+    def cloud(self, points_camera: Any, base_t_camera: Any, stamp_s: float) -> None:
+        """One depth frame ((N, 3) in the camera frame) with the camera's pose on the base."""
+
+
 class BusyError(RefusedError):
     """The runtime held its lock for longer than the reply bound."""
 
@@ -73,7 +100,9 @@ class SupervisorLink:
                  sources: Mapping[str, str] | None = None,
                  navigation: Navigation | None = None,
                  stiffness: Callable[[str, Any, Any, float], None] | None = None,
-                 lock_timeout_s: float = 0.05) -> None:
+                 lock_timeout_s: float = 0.05, sensors: Sensors | None = None,
+                 sensor_sources: Sequence[str] = DEFAULT_SENSOR_SOURCES,
+                 sensor_age_max_s: float = 1.0) -> None:
         self.supervisor = supervisor
         self.clock = clock
         self.state_fn = state_fn
@@ -90,6 +119,9 @@ class SupervisorLink:
         self.navigation = navigation
         self.stiffness = stiffness
         self.lock_timeout_s = lock_timeout_s
+        self.sensors = sensors
+        self.sensor_sources = tuple(sensor_sources)
+        self.sensor_age_max_s = sensor_age_max_s
         self._seq = 0
 
     # -- helpers -------------------------------------------------------------------------------
@@ -139,6 +171,60 @@ class SupervisorLink:
             nav.navigate_to(x_m, y_m, yaw_rad, now)
         else:
             nav.move_to(x_m, y_m, yaw_rad, frame, now)
+
+    # -- sensor inputs -------------------------------------------------------------------------
+    def sensor_source(self, name: str) -> None:
+        """Refuse a sender that ``[api] sensor_sources`` does not name."""
+        if name not in self.sensor_sources:
+            raise CommandError("api", "source", name,
+                               f"not a configured sensor source ({', '.join(self.sensor_sources)};"
+                               " api.sensor_sources)")
+
+    def _stamp(self, subsystem: str, age_s: float) -> float:
+        if not 0.0 <= age_s <= self.sensor_age_max_s:
+            raise CommandError(subsystem, "age_s", age_s,
+                               f"must be in [0, {self.sensor_age_max_s:g}] s "
+                               "(api.sensor_age_max_s)")
+        return float(self.clock.now()) - age_s
+
+    def _need_sensors(self, what: str) -> Sensors:
+        if self.sensors is None:
+            raise CommandError("nav", "navigation", what,
+                               "no navigation running in this runtime to take it")
+        return self.sensors
+
+    def feed_slam(self, source_name: str, position_m: Any, quat_wxyz: Any, age_s: float,
+                  ok: bool = True, loop_closure: bool = False) -> str:
+        """A SLAM pose, stamped ``now - age_s``: the runtime's verdict."""
+        self.sensor_source(source_name)
+        q = [float(v) for v in quat_wxyz]  # four numbers: plain floats beat numpy here
+        norm = math.sqrt(sum(v * v for v in q))
+        if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
+            raise CommandError("nav", "quat_wxyz", round(norm, 6),
+                               f"must be a unit quaternion (norm within {QUAT_NORM_TOLERANCE:g}"
+                               " of 1)")
+        stamp = self._stamp("nav", age_s)
+        sensors = self._need_sensors("slam_pose")
+        return sensors.slam([float(v) for v in position_m], [v / norm for v in q], stamp, ok,
+                            loop_closure)
+
+    def feed_cloud(self, source_name: str, points_camera: Any, base_t_camera: Any,
+                   age_s: float) -> None:
+        """A depth cloud, stamped ``now - age_s``."""
+        self.sensor_source(source_name)
+        t = np.asarray(base_t_camera, dtype=np.float64)
+        r = t[:3, :3]
+        bottom = float(np.abs(t[3] - _BOTTOM).max())
+        ortho = float(np.abs(r.T @ r - _EYE3).max())
+        (a, b, c), (d, e, f), (g, h, i) = r.tolist()
+        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+        if max(bottom, ortho, abs(det - 1.0)) > RIGID_TOLERANCE:
+            raise CommandError("nav", "base_t_camera", "4x4",
+                               "must be a rigid transform (rotation orthonormal with det 1 "
+                               f"within {RIGID_TOLERANCE:g}, last row 0 0 0 1)")
+        stamp = self._stamp("nav", age_s)
+        sensors = self._need_sensors("depth_cloud")
+        sensors.cloud(points_camera, t, stamp)
 
     def cancel_navigation(self) -> None:
         if self.navigation is not None:

@@ -13,9 +13,13 @@ network interface: ONE place, used by ``yor supervise``.
   subsystem: ``lift``, ``base``, ``arm_left``, ``arm_right``, ``gripper_left``, ``gripper_right``
   (those wired) and ``nav`` (always; ``unavailable`` without a NavStack).
 - :class:`RuntimeNavigation` is the link's ``Navigation``: ``navigate_to`` is the runtime's
-  ``navigate_to`` (the planner), ``cancel`` its ``cancel_navigation``. ``move_to`` (position
-  control without the planner) is refused, naming what is missing: the runtime steps no
-  ``yor_host.nav.tracker.MoveTo``.
+  ``navigate_to`` (the planner), ``move_to`` its ``move_to`` (the position controller without
+  the planner, ``yor_host.nav.tracker.MoveTo``; absolute in ``map`` / ``odom``, a delta in
+  ``base``), ``cancel`` its ``cancel_navigation``; a new goal of either kind replaces the other.
+  A goal is refused while the base is not ENABLED (and one in progress ends when it leaves
+  ENABLED). It is also the link's ``Sensors``: a SLAM pose (its yaw from the quaternion) is
+  queued for the runtime's nav loop (never waiting for the navigation's lock, which mapping
+  holds for tens of ms), a depth cloud becomes the runtime's newest frame.
 - :meth:`RuntimeLink.enable` brings an arm whose motors are off up first (MIT mode, motors on: it
   holds where it is), as :meth:`RobotRuntime.enable` does, then enables it in the supervisor.
 """
@@ -51,9 +55,12 @@ __all__ = ["NAV_STATUS", "RuntimeLink", "RuntimeNavigation", "api_for", "link_fo
 #: The navigator's phase -> the wire's nav status (docs/api.md, State).
 NAV_STATUS: Final[dict[str, str]] = {"idle": "idle", "waiting_for_map": "planning",
                                      "following": "driving", "docking": "driving",
-                                     "arrived": "reached", "no_path": "failed"}
+                                     "moving": "driving", "arrived": "reached",
+                                     "no_path": "failed"}
 #: How long an API enable waits for an arm's motors to report enabled (the server's thread waits).
 ARM_BRING_UP_S: Final[float] = 0.5
+#: How long a navigation goal waits for the runtime's lock to read the base's state.
+BUSY_S: Final[float] = 0.05
 _MOVING: Final[frozenset[str]] = frozenset({"homing", "moving", "velocity"})
 
 
@@ -63,35 +70,64 @@ class RuntimeNavigation:
     def __init__(self, runtime: RobotRuntime) -> None:
         self.runtime = runtime
 
-    def _require(self, what: str) -> None:
+    def _require(self, what: str, value: str = "goal") -> None:
         if self.runtime.nav_stack is None:
-            raise CommandError("nav", what, "goal", "no navigation configured in this runtime "
+            raise CommandError("nav", what, value, "no navigation configured in this runtime "
                                "(RobotRuntime(nav=NavSetup(...)): no NavStack, no map)")
 
-    def move_to(self, x_m: float, y_m: float, yaw_rad: float, frame: str, now_s: float) -> None:
-        raise CommandError("nav", "move_to", frame,
-                           "position control without the planner is not in this runtime (no "
-                           "yor_host.nav.tracker.MoveTo loop in RobotRuntime): use navigate_to "
-                           "(yor goto --plan) or base_velocity")
-
-    def navigate_to(self, x_m: float, y_m: float, yaw_rad: float, now_s: float) -> None:
-        self._require("navigate_to")
+    def _goal(self, what: str, x_m: float, y_m: float, yaw_rad: float) -> SE2:
+        self._require(what)
         for name, v in (("x_m", x_m), ("y_m", y_m), ("yaw_rad", yaw_rad)):
             if not math.isfinite(v):
                 raise CommandError("nav", name, v, "must be finite")
-        self.runtime.navigate_to(SE2(x_m, y_m, yaw_rad))
+        rt = self.runtime
+        if rt.wiring.base is not None:
+            if not rt.lock.acquire(timeout=BUSY_S):
+                raise BusyError(f"the runtime held its lock for more than {BUSY_S:.3f} s")
+            try:
+                state = rt.supervisor.state("base").value
+                latched = rt.supervisor.latched_reason("base")
+            finally:
+                rt.lock.release()
+            if state != "enabled":
+                raise CommandError("base", "state", state,
+                                   f"{what} needs the base enabled (an operator enables it: yor "
+                                   "enable base)" + (f"; latched: {latched}" if latched else ""))
+        return SE2(x_m, y_m, yaw_rad)
+
+    def move_to(self, x_m: float, y_m: float, yaw_rad: float, frame: str, now_s: float) -> None:
+        if frame not in ("map", "odom", "base"):
+            raise CommandError("nav", "frame", frame, "must be map, odom or base")
+        self.runtime.move_to(self._goal("move_to", x_m, y_m, yaw_rad), frame)
+
+    def navigate_to(self, x_m: float, y_m: float, yaw_rad: float, now_s: float) -> None:
+        self.runtime.navigate_to(self._goal("navigate_to", x_m, y_m, yaw_rad))
 
     def cancel(self, now_s: float) -> None:
         self.runtime.cancel_navigation()
+
+    # -- Sensors -------------------------------------------------------------------------------
+    def slam(self, position_m: Any, quat_wxyz: Any, stamp_s: float, ok: bool,
+             loop_closure: bool) -> str:
+        self._require("slam_pose", "pose")
+        w, x, y, z = quat_wxyz
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        pose = SE2(float(position_m[0]), float(position_m[1]), yaw)
+        return self.runtime.feed_slam(pose, stamp_s, ok, loop_closure, wait=False)
+
+    def cloud(self, points_camera: Any, base_t_camera: Any, stamp_s: float) -> None:
+        self._require("depth_cloud", "cloud")
+        self.runtime.feed_cloud(points_camera, base_t_camera, stamp_s)
 
 
 class RuntimeLink(SupervisorLink):
     """:class:`SupervisorLink` over a :class:`RobotRuntime`: arms are brought up on enable."""
 
     def __init__(self, runtime: RobotRuntime, **kw: Any) -> None:
+        nav = RuntimeNavigation(runtime)
         super().__init__(runtime.supervisor, runtime.clock,
                          lambda: measured_of(runtime, lock_timeout_s=self.lock_timeout_s),
-                         runtime.lock, navigation=RuntimeNavigation(runtime), **kw)
+                         runtime.lock, navigation=nav, sensors=nav, **kw)
         self.runtime = runtime
 
     def enable(self, source_name: str, subsystems: Sequence[str] = ()) -> None:
@@ -194,14 +230,18 @@ def _nav(n: Mapping[str, Any] | None) -> NavStatus:
     message = str(n.get("stop_reason") or "")
     if phase == "no_path":
         message = message or "no path to the goal on the current map (retried on every update)"
-    return NavStatus(status=NAV_STATUS.get(phase, phase), goal=pose, message=message)
+    return NavStatus(status=NAV_STATUS.get(phase, phase), goal=pose, message=message,
+                     mode=str(n.get("mode") or ""), frame=str(n.get("frame") or "map"),
+                     slam_poses=int(n.get("slam_poses") or 0), clouds=int(n.get("clouds") or 0))
 
 
 def link_for(runtime: RobotRuntime, cfg: RobotConfig) -> RuntimeLink:
     """The link around the runtime, with the ``[api]`` table's sources and reply bound."""
     return RuntimeLink(runtime, sources=cfg.api.source_names(),
                        operator_sources=cfg.api.operators,
-                       lock_timeout_s=cfg.api.reply_timeout_s)
+                       lock_timeout_s=cfg.api.reply_timeout_s,
+                       sensor_sources=cfg.api.sensors,
+                       sensor_age_max_s=cfg.api.sensor_age_max_s)
 
 
 def api_for(runtime: RobotRuntime, cfg: RobotConfig, *, keys: Path | None = None) -> ApiServer:

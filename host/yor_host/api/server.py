@@ -11,6 +11,14 @@ Three sockets, bound on ``api.bind`` (loopback by default):
 - e-stop (ROUTER, ``api.estop_port``): ``EStop`` from any authenticated client at any time, no
   lease needed; its own socket so a flood of requests never delays it.
 
+Sensor inputs (``slam_pose``, ``depth_cloud``) arrive on the request socket like every request,
+from a source named in ``api.sensor_sources``, without a lease (under CURVE, as the key's name),
+and are answered like every request. Replays and stale messages are refused per connection and
+source (a :class:`~yor_client.messages.CommandGuard`, as for a lease). A depth cloud is held to
+its own limits (``api.max_cloud_points``, ``api.max_cloud_message_bytes``; every other request to
+``api.max_array_elements`` and ``api.max_message_bytes``); the link stamps it with the robot's
+clock on arrival minus the sender's ``age_s``.
+
 Leases: a named source (``api.*_sources`` map names to the supervisor's teleop / navigation /
 policy) acquires a lease on a set of subsystems with a timeout. Commands name their lease; the
 server re-submits each lease's last command per subsystem to the supervisor every state period
@@ -65,6 +73,7 @@ __all__ = ["ApiServer", "Lease", "WireError", "keys_dir"]
 log = logging.getLogger(__name__)
 
 MAX_FRAMES = 17  # a header and at most 16 array frames per request
+MAX_SENSOR_GUARDS = 64  # (connection, sensor source) pairs remembered for replay / stale checks
 
 
 class WireError(ProtocolError):
@@ -103,11 +112,16 @@ class ApiServer:
         self.cfg = cfg
         self.keys = keys
         self.ctx: zmq.Context[Any] = context or zmq.Context.instance()
-        self.request_limits = m.Limits(cfg.max_message_bytes, cfg.max_array_elements)
+        self.request_limits = m.Limits(cfg.max_message_bytes, cfg.max_array_elements,
+                                       "api.max_array_elements / api.max_message_bytes")
+        self.cloud_limits = m.Limits(cfg.max_cloud_message_bytes, 3 * cfg.max_cloud_points,
+                                     f"api.max_cloud_points = {cfg.max_cloud_points} points of "
+                                     "3 / api.max_cloud_message_bytes")
+        self.sensor_guards: dict[tuple[bytes, str], m.CommandGuard] = {}
         self.leases: dict[str, Lease] = {}
         self.expired: dict[str, str] = {}  # lease id -> why it ended (for the refusal's text)
         self.events: list[tuple[float, str]] = []
-        self.stats = {"requests": 0, "refused": 0, "published": 0, "estops": 0}
+        self.stats = {"requests": 0, "refused": 0, "published": 0, "estops": 0, "sensor": 0}
         self.endpoints: dict[str, str] = {}
         self.identities: dict[str, str] = {}  # CURVE: z85 public key -> its key file's name
         self._auth: ThreadAuthenticator | None = None
@@ -115,6 +129,7 @@ class ApiServer:
         self._running = threading.Event()
         self._sockets: list[zmq.Socket[Any]] = []
         self._peer: str | None = None  # the key name of the request being handled (CURVE)
+        self._ident = b""  # the routing identity (connection) of the request being handled
 
     # -- life cycle ----------------------------------------------------------------------------
     def start(self) -> ApiServer:
@@ -127,7 +142,11 @@ class ApiServer:
         if cfg.curve:
             curve = self._start_auth()
         try:
-            self.router = self._bind(zmq.ROUTER, "request", cfg.request_port, curve)
+            # The request socket also takes depth clouds. The decoder holds each message type
+            # to its own limits and refuses naming them; ZeroMQ's frame limit, twice the larger
+            # one, drops (disconnects) only a sender far beyond them, unread.
+            self.router = self._bind(zmq.ROUTER, "request", cfg.request_port, curve,
+                                     2 * max(cfg.max_message_bytes, cfg.max_cloud_message_bytes))
             self.pub = self._bind(zmq.PUB, "state", cfg.state_port, curve)
             self.estop_sock = self._bind(zmq.ROUTER, "estop", cfg.estop_port, curve)
         except BaseException:
@@ -162,13 +181,13 @@ class ApiServer:
         self._auth = auth
         return public, secret_key
 
-    def _bind(self, kind: int, name: str, port: int,
-              curve: tuple[bytes, bytes] | None) -> zmq.Socket[Any]:
+    def _bind(self, kind: int, name: str, port: int, curve: tuple[bytes, bytes] | None,
+              max_bytes: int | None = None) -> zmq.Socket[Any]:
         sock: zmq.Socket[Any] = self.ctx.socket(kind)
         self._sockets.append(sock)
         sock.linger = 0
         if kind == zmq.ROUTER:
-            sock.setsockopt(zmq.MAXMSGSIZE, self.cfg.max_message_bytes)
+            sock.setsockopt(zmq.MAXMSGSIZE, max_bytes or self.cfg.max_message_bytes)
         else:
             sock.sndhwm = 100
         if curve is not None:
@@ -242,6 +261,7 @@ class ApiServer:
                 continue  # no routing identity: nothing to answer
             ident, frames = parts[0].bytes, [p.bytes for p in parts[1:]]
             self._peer = self._peer_name(parts[1]) if self.cfg.curve else None
+            self._ident = ident
             reply = handle(frames)
             try:
                 sock.send_multipart([ident, *m.encode(reply)], zmq.NOBLOCK)
@@ -269,7 +289,7 @@ class ApiServer:
             raise WireError(MessageError("frames", f"{len(frames)} frames above the limit of "
                                                    f"{MAX_FRAMES}"))
         try:
-            return m.decode_request(frames, self.request_limits)
+            return m.decode_request(frames, self.request_limits, self.cloud_limits)
         except MessageError as e:
             raise WireError(e) from None
 
@@ -341,6 +361,8 @@ class ApiServer:
             return self._ok(req.seq)
         if isinstance(req, m.EStop):
             return self._handle_estop(m.encode(req))
+        if isinstance(req, m.SlamPose | m.DepthCloud):
+            return self._sensor(req, now)
         lease = self._lease(req.lease)
         lease.guard.check(req.seq, req.stamp_s, now)
         if isinstance(req, m.LeaseRenew):
@@ -352,6 +374,29 @@ class ApiServer:
         self._command(lease, req, now)
         lease.last_s = now
         return self._ok(req.seq, lease.id)
+
+    def _sensor(self, req: m.SlamPose | m.DepthCloud, now: float) -> m.Reply:
+        """A sensor input: a configured sensor source (under CURVE its key's name), not a
+        replay or stale on its connection, then to the link (which stamps it)."""
+        self._speaks_as(req.source)
+        self.link.sensor_source(req.source)
+        key = (self._ident, req.source)
+        guard = self.sensor_guards.get(key)
+        if guard is None:
+            guard = m.CommandGuard(self.cfg.command_age_max_s)
+            self.sensor_guards[key] = guard
+            while len(self.sensor_guards) > MAX_SENSOR_GUARDS:
+                self.sensor_guards.pop(next(iter(self.sensor_guards)))
+        guard.check(req.seq, req.stamp_s, now)
+        message = ""
+        if isinstance(req, m.SlamPose):
+            message = self.link.feed_slam(req.source, req.position_m, req.quat_wxyz, req.age_s,
+                                          req.ok, req.loop_closure)
+        else:
+            self.link.feed_cloud(req.source, req.points_camera, req.base_t_camera, req.age_s)
+        self.stats["sensor"] += 1
+        return m.Reply(seq=req.seq, status="accepted", message=message,
+                       robot_stamp_s=self._now())
 
     def _ok(self, seq: int, lease: str = "") -> m.Reply:
         return m.Reply(seq=seq, status="accepted", lease=lease, robot_stamp_s=self._now())

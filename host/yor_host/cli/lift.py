@@ -37,6 +37,7 @@ def status_obj(session: SupervisedLift) -> dict[str, Any]:
         "velocity_mps": round(tel.velocity_mps, 5),
         "state": tel.state,
         "homed": tel.homed,
+        "travel_verified": tel.travel_verified,  # (firmware helper: homing evidence)
         "faults": list(tel.faults),
         "estop_input": tel.estop_input,
         "supervisor_state": sup.state("lift").value,
@@ -97,7 +98,10 @@ def cmd_lift(args: argparse.Namespace) -> int:
             session.run(LiftCommand.move_to(args.to))
             tel = driver.telemetry
             dist = abs(args.to - tel.height_m) if tel is not None else cfg.travel_m
-            timeout = dist / cfg.cruise_speed_mps + 5.0
+            # Until the travel is verified the firmware enters unexplored travel at homing speed.
+            speed = (cfg.cruise_speed_mps if tel is not None and tel.travel_verified
+                     else cfg.homing_speed_mps)
+            timeout = dist / speed + 5.0
             session.wait_until(lambda: driver.telemetry is not None
                                and driver.telemetry.stamp_s > start
                                and session.telemetry_settled(args.to), timeout,

@@ -133,6 +133,10 @@ def state_line(obj: dict[str, Any]) -> str:
         elif name == "base" and "odom" in m:
             o = m["odom"]
             extra = f" ({o['x_m']:.3f}, {o['y_m']:.3f}, {o['yaw_rad']:.3f})"
+        elif name == "nav" and m.get("mode"):
+            g = m.get("goal") or {}
+            extra = (f" {m['mode']} ({g.get('x_m', 0.0):.3f}, {g.get('y_m', 0.0):.3f}, "
+                     f"{g.get('yaw_rad', 0.0):.3f}) in {m.get('frame', 'map')}")
         if m.get("latched"):
             extra += f" [{m['latched']}]"
         parts.append(f"{name} {m['state']}{extra}")
@@ -214,16 +218,26 @@ def cmd_goto(args: argparse.Namespace) -> int:
     with _client(args) as c:
         c.acquire(args.source, ["nav"])
         if args.plan:
-            c.navigate_to(args.x, args.y, args.yaw)
+            r = c.navigate_to(args.x, args.y, args.yaw)
         else:
-            c.base_move_to(args.x, args.y, args.yaw, args.frame)
-        s = _hold(c, args, lambda s: s.nav is not None and s.nav.status in ("reached", "failed"),
-                  "the goal")
+            r = c.base_move_to(args.x, args.y, args.yaw, args.frame)
+        # A state stamped after the reply (an earlier goal's "reached" is not this one's); "idle"
+        # then: the goal was cancelled (the base left ENABLED, another client's goal).
+        s = _hold(c, args, lambda s: s.stamp_s > r.robot_stamp_s and s.nav is not None
+                  and s.nav.status in ("reached", "failed", "idle"), "the goal")
     ok = s.nav is not None and s.nav.status == "reached"
     obj = {"ok": ok, "goal": [args.x, args.y, args.yaw], "frame": args.frame, "plan": args.plan,
            "nav": state_object(s)["nav"]}
-    emit(args, obj, f"goal ({args.x}, {args.y}, {args.yaw}) {s.nav.status if s.nav else '?'}")
+    why = f": {s.nav.message}" if s.nav is not None and s.nav.message and not ok else ""
+    emit(args, obj, f"goal ({args.x}, {args.y}, {args.yaw}) {s.nav.status if s.nav else '?'}"
+                    f"{why}")
     return EXIT_OK if ok else 1
+
+
+def _check_goto(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    if args.plan and args.frame != "map":
+        parser.error(f"goto: --plan plans in the map frame; --frame {args.frame} is for the "
+                     "position controller (without --plan)")
 
 
 def _floats(values: list[str], n: int, what: str) -> list[float]:
@@ -323,7 +337,9 @@ def register(sub: Subparsers) -> None:
     _duration(d, 1.0)
     d.set_defaults(func=cmd_base_drive)
 
-    g = sub.add_parser("goto", help="drive the base to a pose (--plan: around obstacles)")
+    g = sub.add_parser("goto", help="drive the base to a pose: straight, with the position "
+                                    "controller (move_to); --plan: around obstacles "
+                                    "(navigate_to)")
     _connection(g)
     g.add_argument("x", type=float)
     g.add_argument("y", type=float)
@@ -332,7 +348,7 @@ def register(sub: Subparsers) -> None:
                    help="absolute in map or odom, or a delta from the base (not with --plan)")
     g.add_argument("--plan", action="store_true", help="plan around obstacles (navigate_to)")
     g.add_argument("--wait", type=float, default=60.0, help="seconds to wait for the goal")
-    g.set_defaults(func=cmd_goto)
+    g.set_defaults(func=cmd_goto, check_args=_check_goto)
 
     a = sub.add_parser("arm", help="one arm of the running robot: joints, pose, park, disable")
     _connection(a)

@@ -30,6 +30,10 @@ API_SPEC: Final[dict[str, Spec]] = {
     "max_message_bytes": Num(1024, 1 << 24, integer=True),
     "max_array_elements": Num(6, 1 << 20, integer=True),
     "max_state_array_elements": Num(6, 1 << 24, integer=True),
+    "sensor_sources": Str(),
+    "sensor_age_max_s": Num(0.0, 10.0),
+    "max_cloud_points": Num(1, 1 << 22, integer=True),
+    "max_cloud_message_bytes": Num(1024, 1 << 28, integer=True),
 }
 
 
@@ -58,6 +62,15 @@ class ApiConfig:
     max_message_bytes: int
     max_array_elements: int
     max_state_array_elements: int
+    sensor_sources: str
+    sensor_age_max_s: float
+    max_cloud_points: int
+    max_cloud_message_bytes: int
+
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        """The sensor source names (SLAM poses and depth clouds; no lease)."""
+        return _names(self.sensor_sources)
 
     @property
     def operators(self) -> tuple[str, ...]:
@@ -102,6 +115,11 @@ def cross_checks_api(a: ApiConfig) -> list[tuple[str, str]]:
     if len(set(ports)) != len(ports):
         p.append(("api.request_port", "api.request_port, api.state_port and api.estop_port "
                                       "must differ"))
+    if a.max_cloud_message_bytes < 12 * a.max_cloud_points:
+        p.append(("api.max_cloud_message_bytes",
+                  f"api.max_cloud_message_bytes = {a.max_cloud_message_bytes} must hold "
+                  f"api.max_cloud_points = {a.max_cloud_points} float32 points "
+                  f"(>= {12 * a.max_cloud_points} bytes)"))
     if not a.loopback and not a.curve:
         p.append(("api.curve", f"api.bind = {a.bind!r} is not loopback: binding any other "
                                "address requires api.curve = true (authorized client keys)"))

@@ -108,6 +108,7 @@ def to_dict(cfg: RobotConfig) -> dict[str, dict[str, Any]]:
         name: {key: getattr(getattr(cfg.nav, name), field) for key, (field, _) in spec.items()}
         for name, (_, spec) in NAV_SECTIONS.items()
     }
+    out["nav"]["grid"] = dataclasses.asdict(cfg.nav.grid)  # [nav.grid]: keys are its fields
     return out
 
 

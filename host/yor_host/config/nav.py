@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Final
 
 from yor_host.config import ceilings
@@ -13,6 +13,7 @@ from yor_host.config.base import BaseConfig
 from yor_host.config.nav_params import (
     LETHAL_COST,
     FusionParams,
+    GridParams,
     LocalMapParams,
     MappingParams,
     NavigatorParams,
@@ -98,6 +99,17 @@ _NAV_NAVIGATOR_SPEC: Final[NavSpec] = {
     "dock_settle_timeout_s": ("dock_settle_timeout_s", pos(60.0)),
 }
 
+#: [nav.grid]: not among NAV_SECTIONS (its origin may be negative; every NAV_SECTIONS number is
+#: non-negative), checked and built beside them. Keys are GridParams' fields.
+GRID_SPEC: Final[dict[str, Spec]] = {
+    "origin_x_m": Num(-1000.0, 1000.0),
+    "origin_y_m": Num(-1000.0, 1000.0),
+    "size_x_m": pos(200.0),
+    "size_y_m": pos(200.0),
+}
+#: The most cells the grid may have (ours: 2000 x 2000; each map layer is one float per cell).
+GRID_MAX_CELLS: Final[int] = 4_000_000
+
 # sub-table -> (parameter class, spec), in the file's order.
 NAV_SECTIONS: Final[dict[str, tuple[type[Any], NavSpec]]] = {
     "mapping": (MappingParams, _NAV_MAPPING_SPEC),
@@ -119,6 +131,7 @@ class NavConfig:
     tracker: TrackerParams
     fusion: FusionParams
     navigator: NavigatorParams
+    grid: GridParams = field(default_factory=GridParams)
 
 
 
@@ -135,8 +148,8 @@ def check_nav(
         return None
     before = len(problems)
     for name in body:
-        if name not in NAV_SECTIONS:
-            problems.append((f"nav.{name}", unknown(f"nav.{name}", list(NAV_SECTIONS),
+        if name not in NAV_SECTIONS and name != "grid":
+            problems.append((f"nav.{name}", unknown(f"nav.{name}", [*NAV_SECTIONS, "grid"],
                                                      "table")))
     sections: dict[str, dict[str, object]] = {}
     for name, (_, spec) in NAV_SECTIONS.items():
@@ -144,6 +157,9 @@ def check_nav(
         values = check_table(f"nav.{name}", body.get(name), flat, problems)
         if values is not None:
             sections[name] = values
+    grid = check_table("nav.grid", body.get("grid"), GRID_SPEC, problems)
+    if grid is not None:
+        sections["grid"] = grid
     return sections if len(problems) == before else None
 
 
@@ -158,6 +174,10 @@ def nav_params(sections: Mapping[str, Mapping[str, object]],
             built[name] = cls(**kwargs)
         except ValueError as exc:
             problems.append((f"nav.{name}", f"nav.{name}: {exc}"))
+    try:
+        built["grid"] = GridParams(**sections["grid"])  # type: ignore[arg-type]
+    except ValueError as exc:
+        problems.append(("nav.grid", f"nav.grid: {exc}"))
     if problems:
         return None
     return NavConfig(**built)  # type: ignore[arg-type]
@@ -202,6 +222,24 @@ def cross_checks_nav(n: Mapping[str, Mapping[str, Any]], base: BaseConfig,
     need(2.0 / tr["rate_hz"] <= safety.navigation_timeout_s + 1e-9, "tracker.rate_hz",
          f"is too slow: two periods ({2.0 / tr['rate_hz']:g} s) must fit in "
          f"safety.navigation_timeout_s = {safety.navigation_timeout_s}")
+    p.extend(_grid_checks(n["grid"], m["grid_cell_size_m"]))
+    return p
+
+
+def _grid_checks(g: Mapping[str, Any], cell_m: float) -> list[tuple[str, str]]:
+    """[nav.grid]: whole cells of nav.mapping.grid_cell_size_m, at most GRID_MAX_CELLS."""
+    p: list[tuple[str, str]] = []
+    for key in ("size_x_m", "size_y_m"):
+        cells = g[key] / cell_m
+        if abs(cells - round(cells)) > 1e-6 * max(1.0, cells) or round(cells) < 1:
+            p.append((f"nav.grid.{key}", f"nav.grid.{key} = {g[key]} must be a whole number of "
+                                         f"cells of nav.mapping.grid_cell_size_m = {cell_m}"))
+    if not p:
+        total = round(g["size_x_m"] / cell_m) * round(g["size_y_m"] / cell_m)
+        if total > GRID_MAX_CELLS:
+            p.append(("nav.grid.size_x_m", f"nav.grid.size_x_m x size_y_m = {total} cells of "
+                                           f"{cell_m} m: above the limit of {GRID_MAX_CELLS} "
+                                           "cells (a larger cell or a smaller grid)"))
     return p
 
 

@@ -344,3 +344,32 @@ class NavigatorParams:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise NavigatorError(f"NavigatorParams.{name} = {v!r} must be finite and > 0")
+
+
+# -- the navigation grid -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class GridParams:
+    """Where the navigation's fixed grid lies in the map frame (robot.toml ``[nav.grid]``): the
+    corner of cell (0, 0) and the extent along x (columns) and y (rows); the cell size is
+    ``[nav.mapping] grid_cell_size_m``. The map frame starts at the base's odometry origin (where
+    ``yor supervise`` started, or where SLAM puts it)."""
+
+    # Project choice: the simulator's 6 x 6 m room (walls at +-3 m) with a 0.2 m margin, centred
+    # on the start: 128 x 128 cells of 0.05 m.
+    origin_x_m: float = -3.2
+    origin_y_m: float = -3.2
+    size_x_m: float = 6.4
+    size_y_m: float = 6.4
+
+    def __post_init__(self) -> None:
+        for name in ("origin_x_m", "origin_y_m"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"GridParams.{name} must be finite")
+        _finite_positive("GridParams", {"size_x_m": self.size_x_m, "size_y_m": self.size_y_m},
+                         ValueError)
+
+    def shape(self, cell_m: float) -> tuple[int, int]:
+        """(rows, cols) of the grid with ``cell_m`` cells."""
+        return (round(self.size_y_m / cell_m), round(self.size_x_m / cell_m))

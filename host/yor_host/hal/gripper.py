@@ -21,216 +21,76 @@ one lock every transaction on it takes, and a ``GripperDriver`` per ID uses it (
 the two never interleave packets on the wire. ``connect()`` sets the servo's Bus Watchdog
 (address 98, ``bus_watchdog_ms``): a host that stops talking for that long and the servo stops
 in place, torque on (see ``ADDR_BUS_WATCHDOG``).
-The control table addresses here are the only definition in the project; the emulator
-(``hil_sim.dynamixel``) uses them too.
+
+The module is split: the control table and the models in :mod:`yor_host.hal.gripper_table`, the
+errors in :mod:`yor_host.hal.gripper_errors`, the shared port (and its waiting port handler) in
+:mod:`yor_host.hal.gripper_bus`; every name is re-exported here, so ``yor_host.hal.gripper`` is
+the one module its users import.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import os
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from types import TracebackType
 from typing import Any, Self
 
 import dynamixel_sdk as dxl
 
 from yor_host.core.changes import Change
-from yor_host.core.errors import DeviceError
-
-log = logging.getLogger(__name__)
-
-# -- X-series control table (Protocol 2.0) ----------------------------------------------------
-ADDR_MODEL_NUMBER = 0  # 2, R
-ADDR_FIRMWARE_VERSION = 6  # 1, R
-ADDR_ID = 7  # 1, EEPROM
-ADDR_BAUD_RATE = 8  # 1, EEPROM
-ADDR_RETURN_DELAY = 9  # 1, EEPROM
-ADDR_DRIVE_MODE = 10  # 1, EEPROM
-ADDR_OPERATING_MODE = 11  # 1, EEPROM
-ADDR_PROTOCOL_TYPE = 13  # 1, EEPROM
-ADDR_HOMING_OFFSET = 20  # 4, EEPROM
-ADDR_MOVING_THRESHOLD = 24  # 4, EEPROM
-ADDR_TEMPERATURE_LIMIT = 31  # 1, EEPROM
-ADDR_MAX_VOLTAGE_LIMIT = 32  # 2, EEPROM
-ADDR_MIN_VOLTAGE_LIMIT = 34  # 2, EEPROM
-ADDR_PWM_LIMIT = 36  # 2, EEPROM
-ADDR_CURRENT_LIMIT = 38  # 2, EEPROM (current-sensing models only)
-ADDR_VELOCITY_LIMIT = 44  # 4, EEPROM
-ADDR_MAX_POSITION_LIMIT = 48  # 4, EEPROM
-ADDR_MIN_POSITION_LIMIT = 52  # 4, EEPROM
-ADDR_SHUTDOWN = 63  # 1, EEPROM
-EEPROM_END = 64
-"""Addresses below this are EEPROM: writable only with torque off."""
-ADDR_TORQUE_ENABLE = 64  # 1
-ADDR_LED = 65  # 1
-ADDR_STATUS_RETURN_LEVEL = 68  # 1
-ADDR_REGISTERED_INSTRUCTION = 69  # 1, R
-ADDR_HARDWARE_ERROR = 70  # 1, R
-ADDR_BUS_WATCHDOG = 98  # 1, signed
-"""Bus Watchdog (e-Manual, X-series): 0 off (and clears its error), 1..127 on in units of 20 ms;
-the servo sets it to -1 when no instruction packet arrived for that long with torque on: it stops
-(Profile Velocity and Acceleration applied as 0) and the goal items (100..119) become read-only
-(a write gets a data range error) until the host writes 0."""
-BUS_WATCHDOG_UNIT_MS = 20
-BUS_WATCHDOG_MAX_UNITS = 127
-BUS_WATCHDOG_ERROR = 0xFF  # -1 as the byte reads
-ADDR_GOAL_PWM = 100  # 2
-ADDR_GOAL_CURRENT = 102  # 2 (current-sensing models only)
-ADDR_GOAL_VELOCITY = 104  # 4
-ADDR_PROFILE_ACCELERATION = 108  # 4
-ADDR_PROFILE_VELOCITY = 112  # 4
-ADDR_GOAL_POSITION = 116  # 4
-ADDR_REALTIME_TICK = 120  # 2, R
-ADDR_MOVING = 122  # 1, R
-ADDR_MOVING_STATUS = 123  # 1, R
-ADDR_PRESENT_PWM = 124  # 2, R
-ADDR_PRESENT_CURRENT = 126  # 2, R, signed (present load on models without current sensing)
-ADDR_PRESENT_VELOCITY = 128  # 4, R, signed
-ADDR_PRESENT_POSITION = 132  # 4, R, signed
-ADDR_VELOCITY_TRAJECTORY = 136  # 4, R
-ADDR_POSITION_TRAJECTORY = 140  # 4, R
-ADDR_PRESENT_INPUT_VOLTAGE = 144  # 2, R, 0.1 V
-ADDR_PRESENT_TEMPERATURE = 146  # 1, R, degC
-CONTROL_TABLE_END = 147
-
-MODE_CURRENT = 0
-MODE_VELOCITY = 1
-MODE_POSITION = 3
-MODE_EXTENDED_POSITION = 4
-MODE_CURRENT_BASED_POSITION = 5
-MODE_PWM = 16
-
-TICKS_PER_TURN = 4096
-RAD_PER_TICK = 2.0 * math.pi / TICKS_PER_TURN
-PROFILE_VELOCITY_RPM_PER_UNIT = 0.229
-VOLTAGE_V_PER_UNIT = 0.1
-
-# Status packet error byte: bits 0-6 an error number, bit 7 the hardware alert.
-STATUS_ALERT = 0x80
-STATUS_ERROR_NAMES: dict[int, str] = {
-    0x01: "result fail (the instruction could not be processed)",
-    0x02: "instruction error (undefined instruction, or action without reg write)",
-    0x03: "CRC error",
-    0x04: "data range error (value outside the item's range)",
-    0x05: "data length error (data shorter than the item)",
-    0x06: "data limit error (value beyond the limit value)",
-    0x07: "access error (read-only or missing address, or EEPROM with torque on)",
-}
-
-# Hardware error status (address 70) bits.
-HW_INPUT_VOLTAGE = 0x01
-HW_OVERHEATING = 0x04
-HW_MOTOR_ENCODER = 0x08
-HW_ELECTRICAL_SHOCK = 0x10
-HW_OVERLOAD = 0x20
-HARDWARE_ERROR_NAMES: tuple[tuple[int, str], ...] = (
-    (HW_INPUT_VOLTAGE, "input_voltage"),
-    (HW_OVERHEATING, "overheating"),
-    (HW_MOTOR_ENCODER, "motor_encoder"),
-    (HW_ELECTRICAL_SHOCK, "electrical_shock"),
-    (HW_OVERLOAD, "overload"),
+from yor_host.hal import gripper_table as _table
+from yor_host.hal.gripper_bus import GripperBus, WaitingPortHandler, latency_timer_ms
+from yor_host.hal.gripper_errors import (
+    GripperCommError,
+    GripperError,
+    GripperHardwareError,
+    GripperModelError,
+    GripperPortError,
+    GripperRefusedError,
+    GripperTimeoutError,
+)
+from yor_host.hal.gripper_table import *  # noqa: F403 (re-exported: g.ADDR_*, MODELS, ...)
+from yor_host.hal.gripper_table import (
+    ADDR_BUS_WATCHDOG,
+    ADDR_CURRENT_LIMIT,
+    ADDR_FIRMWARE_VERSION,
+    ADDR_GOAL_CURRENT,
+    ADDR_GOAL_POSITION,
+    ADDR_HARDWARE_ERROR,
+    ADDR_MOVING,
+    ADDR_OPERATING_MODE,
+    ADDR_PRESENT_CURRENT,
+    ADDR_PRESENT_INPUT_VOLTAGE,
+    ADDR_PRESENT_POSITION,
+    ADDR_PRESENT_TEMPERATURE,
+    ADDR_PRESENT_VELOCITY,
+    ADDR_PROFILE_VELOCITY,
+    ADDR_REALTIME_TICK,
+    ADDR_TORQUE_ENABLE,
+    BUS_WATCHDOG_ERROR,
+    BUS_WATCHDOG_MAX_UNITS,
+    BUS_WATCHDOG_UNIT_MS,
+    CONTROL_TABLE_END,
+    MODE_CURRENT_BASED_POSITION,
+    MODELS,
+    PROFILE_VELOCITY_RPM_PER_UNIT,
+    RAD_PER_TICK,
+    STATUS_ALERT,
+    VOLTAGE_V_PER_UNIT,
+    DynamixelModel,
+    hardware_error_names,
+    status_error_text,
 )
 
+# Protocol 2.0 packet layout (ROBOTIS e-Manual: header FF FF FD 00, ID, length L/H, instruction,
+# parameters; a status has the error byte as its first parameter).
+_PKT_ID, _PKT_LENGTH_L, _PKT_LENGTH_H, _PKT_INSTRUCTION, _PKT_ERROR = 4, 5, 6, 7, 8
+_PKT_PARAMETER0 = 8
 
-def hardware_error_names(bits: int) -> tuple[str, ...]:
-    """The names of the bits set in a hardware error status byte (unknown bits as ``bit_N``)."""
-    names = [name for bit, name in HARDWARE_ERROR_NAMES if bits & bit]
-    known = 0
-    for bit, _name in HARDWARE_ERROR_NAMES:
-        known |= bit
-    names += [f"bit_{n}" for n in range(8) if bits & ~known & (1 << n)]
-    return tuple(names)
-
-
-def status_error_text(error: int) -> str:
-    code = error & 0x7F
-    text = STATUS_ERROR_NAMES.get(code, f"error {code}") if code else "no error"
-    return text + (" + hardware alert" if error & STATUS_ALERT else "")
-
-
-@dataclass(frozen=True)
-class DynamixelModel:
-    """What the driver must know about a model: its current unit and which modes it has.
-
-    ``current_unit_ma`` is None for a model without current sensing (no current limit, no goal
-    current, present load instead of present current); ``current_limit_max`` is the current limit
-    item's maximum in the model's units. Sources: the ROBOTIS e-Manual control tables.
-    """
-
-    number: int
-    name: str
-    current_unit_ma: float | None
-    current_limit_max: int | None
-    operating_modes: frozenset[int]
-    no_load_speed_rpm: float
-
-    @property
-    def current_sensing(self) -> bool:
-        return self.current_unit_ma is not None
-
-
-_CURRENT_MODES = frozenset({MODE_CURRENT, MODE_VELOCITY, MODE_POSITION, MODE_EXTENDED_POSITION,
-                            MODE_CURRENT_BASED_POSITION, MODE_PWM})
-_NO_CURRENT_MODES = frozenset({MODE_VELOCITY, MODE_POSITION, MODE_EXTENDED_POSITION, MODE_PWM})
-
-MODELS: dict[int, DynamixelModel] = {
-    m.number: m
-    for m in (
-        DynamixelModel(1020, "XM430-W350", 2.69, 1193, _CURRENT_MODES, 46.0),
-        DynamixelModel(1030, "XM430-W210", 2.69, 1193, _CURRENT_MODES, 77.0),
-        DynamixelModel(1200, "XL330-M288", 1.0, 1750, _CURRENT_MODES, 103.0),
-        DynamixelModel(1190, "XL330-M077", 1.0, 1750, _CURRENT_MODES, 383.0),
-        DynamixelModel(1060, "XL430-W250", None, None, _NO_CURRENT_MODES, 57.0),
-        DynamixelModel(1090, "2XL430-W250", None, None, _NO_CURRENT_MODES, 57.0),
-    )
-}
-MODEL_BY_NAME: dict[str, DynamixelModel] = {m.name: m for m in MODELS.values()}
-
-
-# -- errors -----------------------------------------------------------------------------------
-class GripperError(DeviceError):
-    """A gripper operation failed; the message says why and what to check."""
-
-
-class GripperPortError(GripperError):
-    """The serial port (the U2D2) could not be opened or failed."""
-
-
-class GripperTimeoutError(GripperError):
-    """The servo did not answer (wrong ID or baud rate, no power, unplugged bus)."""
-
-
-class GripperCommError(GripperError):
-    """Replies arrived corrupt (CRC errors, truncated packets) on every try."""
-
-
-class GripperModelError(GripperError):
-    """The servo's model is unknown or cannot do what the gripper needs."""
-
-
-class GripperRefusedError(GripperError):
-    """The servo answered with an error in its status packet (range, limit, access...).
-
-    A device error, not a :class:`~yor_host.core.errors.RefusedError`: the servo refused a
-    request on its bus; nothing on the host refused a command before it was sent."""
-
-    def __init__(self, message: str, error: int) -> None:
-        super().__init__(message)
-        self.error = error
-
-
-class GripperHardwareError(GripperError):
-    """The servo latched a hardware error (torque is off until a reboot)."""
-
-    def __init__(self, message: str, flags: tuple[str, ...]) -> None:
-        super().__init__(message)
-        self.flags = flags
+log = logging.getLogger(__name__)
 
 
 # -- data -------------------------------------------------------------------------------------
@@ -273,75 +133,12 @@ class GripperState:
     """Stalled where the fingers meet: closed on nothing."""
 
 
-def latency_timer_ms(port: str) -> int | None:
-    """The FTDI latency timer of a USB serial port (the U2D2), from sysfs; None for other ports.
-
-    The U2D2 should be at 1 ms on the robot (the default 16 ms adds up to 16 ms per read);
-    set it with a udev rule or ``echo 1 > /sys/bus/usb-serial/devices/ttyUSB0/latency_timer``.
-    """
-    name = Path(os.path.realpath(port)).name
-    if not name.startswith("ttyUSB"):
-        return None
-    try:
-        text = (Path("/sys/bus/usb-serial/devices") / name / "latency_timer").read_text()
-        return int(text.strip())
-    except (OSError, ValueError):
-        return None
-
 
 def _no_value(reply: tuple[int, int]) -> tuple[None, int, int]:
     """``(None, result, error)`` for an SDK call that answers only ``(result, error)``."""
     result, error = reply
     return None, result, error
 
-
-# -- the shared port ---------------------------------------------------------------------------
-class GripperBus:
-    """One U2D2 serving several servos: the port, opened once, and the lock every transaction on
-    it holds (the SDK's packets are not safe to interleave). ``GripperDriver(..., bus=bus)`` per
-    ID; the port closes when the last driver on it disconnects."""
-
-    def __init__(self, port: str, baudrate: int = 57600) -> None:
-        self.port = port
-        self.baudrate = baudrate
-        self.lock = threading.RLock()
-        self.handler: Any = None
-        self.latency_timer_ms: int | None = None
-        self._users = 0
-
-    def acquire(self) -> Any:
-        """Open the port if it is not open yet (counted); returns the SDK's port handler."""
-        with self.lock:
-            if self.handler is None:
-                handler = dxl.PortHandler(self.port)
-                try:
-                    ok = handler.setBaudRate(self.baudrate)  # opens the port
-                except (OSError, ValueError) as e:  # serial.SerialException is an OSError
-                    raise GripperPortError(
-                        f"cannot open the gripper port {self.port}: {e}; is the U2D2 plugged in "
-                        "(ls /dev/serial/by-id/) and is the user in the dialout group?") from e
-                if not ok:
-                    raise GripperPortError(f"baud rate {self.baudrate} is not one the Dynamixel "
-                                           f"SDK supports; cannot open {self.port}")
-                self.handler = handler
-                self.latency_timer_ms = latency_timer_ms(self.port)
-                if self.latency_timer_ms is not None and self.latency_timer_ms > 1:
-                    log.warning("gripper: %s latency timer is %d ms; set it to 1 ms (udev rule) "
-                                "or each read waits up to that long", self.port,
-                                self.latency_timer_ms)
-            self._users += 1
-            return self.handler
-
-    def release(self) -> None:
-        """One user fewer; the last one closes the port (torque stays as it is)."""
-        with self.lock:
-            self._users = max(0, self._users - 1)
-            if self._users == 0 and self.handler is not None:
-                try:
-                    self.handler.closePort()
-                except OSError:
-                    pass
-                self.handler = None
 
 
 # -- driver -----------------------------------------------------------------------------------
@@ -526,9 +323,26 @@ class GripperDriver:
 
     def _read(self, address: int, length: int, what: str, retries: int | None = None) -> bytes:
         data = self._txrx(f"read of {what} (addr {address}, {length} bytes)",
-                          lambda: self._ph.readTxRx(self._port, self.dxl_id, address, length),
-                          retries=retries)
+                          lambda: self._read_once(address, length), retries=retries)
         return bytes(data)
+
+    def _read_once(self, address: int, length: int) -> tuple[list[int], int, int]:
+        """One READ through the SDK's ``txRxPacket``, the reply's length checked: the SDK's
+        ``readTxRx`` slices whatever status packet came from this ID, so a late reply to an
+        earlier request (one that had timed out) of another length would be taken as this
+        one's data. A status whose length is not this read's is a corrupt reply (retried)."""
+        tx = [0] * 14
+        tx[_PKT_ID] = self.dxl_id
+        tx[_PKT_LENGTH_L], tx[_PKT_LENGTH_H] = 7, 0
+        tx[_PKT_INSTRUCTION] = dxl.INST_READ
+        tx[_PKT_PARAMETER0:_PKT_PARAMETER0 + 4] = [address & 0xFF, address >> 8,
+                                                    length & 0xFF, length >> 8]
+        rx, result, error = self._ph.txRxPacket(self._port, tx)
+        if result != dxl.COMM_SUCCESS:
+            return [], result, error
+        if (rx[_PKT_LENGTH_L] | rx[_PKT_LENGTH_H] << 8) != length + 4:  # instr, error, CRC
+            return [], dxl.COMM_RX_CORRUPT, 0
+        return list(rx[_PKT_PARAMETER0 + 1:_PKT_PARAMETER0 + 1 + length]), result, rx[_PKT_ERROR]
 
     def _write(self, address: int, size: int, value: int, what: str) -> None:
         raw = value & ((1 << (8 * size)) - 1)
@@ -837,9 +651,6 @@ class GripperDriver:
 
 
 __all__ = [
-    "MODELS",
-    "MODEL_BY_NAME",
-    "DynamixelModel",
     "GripperBus",
     "GripperCommError",
     "GripperDriver",
@@ -851,7 +662,7 @@ __all__ = [
     "GripperState",
     "GripperStats",
     "GripperTimeoutError",
-    "hardware_error_names",
+    "WaitingPortHandler",
     "latency_timer_ms",
-    "status_error_text",
 ]
+__all__ += _table.__all__  # the control table and the models, re-exported

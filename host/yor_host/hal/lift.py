@@ -81,6 +81,32 @@ class SerialTransport:
             pass
 
 
+# The robot.toml key ([lift]) behind each firmware parameter, for refusals that name both.
+CONFIG_KEYS = {
+    "counts_per_m": "encoder_counts_per_mm", "travel_um": "shoulder_height_min_m/max_m",
+    "soft_min_um": "operating_height_min_m", "soft_max_um": "operating_height_max_m",
+    "v_max_um_s": "speed_max_mm_s", "v_cruise_um_s": "cruise_speed_mm_s",
+    "a_max_um_s2": "accel_mm_s2", "v_home_um_s": "homing_speed_mm_s", "max_lag_um": "max_lag_mm",
+    "pos_tol_um": "position_tolerance_mm", "kp_pos_per_s": "kp_pos_per_s",
+    "kff_vel": "kff_vel_duty_per_mm_s", "kp_vel": "kp_vel_duty_per_mm_s",
+    "ki_vel": "ki_vel_duty_per_mm", "i_max": "integral_max_duty", "stall_duty": "stall_duty_min",
+    "stall_ms": "stall_time_ms", "link_timeout_ms": "link_timeout_ms",
+    "vel_timeout_ms": "velocity_timeout_ms", "telem_ms": "telemetry_period_ms",
+}
+
+
+def refusal_text(field: int, kind: int, limit: float, value: float | None = None) -> str:
+    """A parameter refusal (the firmware's REFUSAL frame, or the same check on the host) naming
+    the firmware field, its robot.toml key, the bound and the limit."""
+    name = fwparams.NAMES[field] if field < len(fwparams.NAMES) else f"field {field}"
+    key = CONFIG_KEYS.get(name, name)
+    bound = (fwparams.BOUND_NAMES[kind] if kind < len(fwparams.BOUND_NAMES)
+             else f"bound kind {kind}")
+    shown = f" = {value:g}" if value is not None else ""
+    return (f"lift parameter {name}{shown} (lift.{key} in robot.toml) is {bound} {limit:g}: "
+            "the firmware's bounds are ceilings, robot.toml may only be tighter")
+
+
 def firmware_params(cfg: LiftConfig) -> dict[str, float | int]:
     """The firmware's parameter set from robot.toml's [lift] table (SI to the firmware's units)."""
     um = 1e6
@@ -110,7 +136,9 @@ def firmware_params(cfg: LiftConfig) -> dict[str, float | int]:
     packed = fwparams.unpack(fwparams.pack(p))
     bad = fwparams.validate(packed)
     if bad is not None:
-        raise LiftError(f"lift parameters rejected before sending: {bad[1]}")
+        value = packed[fwparams.NAMES[bad[0]]]
+        raise LiftError("lift parameters rejected before sending: "
+                        + refusal_text(bad[0], bad[2], bad[3], value))
     return dict(packed)
 
 
@@ -135,6 +163,10 @@ class LiftTelemetry:
     boot_id: int
     uptime_s: float
     rx_bad_frames: int
+    # Homed on evidence of the whole operating range (a bottom switch, or one ascent to the soft
+    # maximum since homing); until then the firmware enters unexplored travel at homing speed.
+    travel_verified: bool = False
+    bottom_switch: bool = False  # a bottom limit switch is fitted and reads closed
 
 
 def fault_names(bits: int) -> tuple[str, ...]:
@@ -183,6 +215,7 @@ class LiftDriver:
         self.boot_id: int | None = None
         self.last_error = ""
         self.acks: dict[int, tuple[int, int, int]] = {}  # seq -> (type, result, detail)
+        self.refusals: dict[int, str] = {}  # seq -> the firmware's REFUSAL, as text
         self.events = DriverEvents()
         self._keepalive_s = cfg.link_timeout_s / 3.0
 
@@ -310,6 +343,8 @@ class LiftDriver:
                     self.last_error = ""
                     self._note(f"session up: firmware {self.firmware_version} "
                                f"({self.implementation}), parameters {self.expected_hash:08x}")
+                elif acked_seq in self.refusals:
+                    self.last_error = f"lift firmware refused: {self.refusals[acked_seq]}"
                 else:
                     name = (fwparams.NAMES[detail] if detail < len(fwparams.NAMES)
                             else "parameter block")
@@ -323,6 +358,14 @@ class LiftDriver:
                 self.events.refused += 1
         elif msg_type == protocol.STATUS:
             self._status(payload, now_s)
+        elif msg_type == protocol.REFUSAL:
+            _t, r_seq, r_field, r_kind, r_limit = protocol.unpack_refusal(payload)
+            value = None
+            if r_field < len(fwparams.NAMES):
+                value = self.expected_params.get(fwparams.NAMES[r_field])
+            self.refusals[r_seq] = refusal_text(r_field, r_kind, r_limit, value)
+            if len(self.refusals) > 16:
+                del self.refusals[min(self.refusals)]
 
     def _saw_boot(self, boot_id: int) -> None:
         if self.boot_id is not None and boot_id != self.boot_id:
@@ -349,7 +392,8 @@ class LiftDriver:
             height_m=self.cfg.travel_to_height_m(travel), velocity_mps=vel_um_s / 1e6,
             target_height_m=self.cfg.travel_to_height_m(target_um / 1e6),
             duty=duty / DUTY_FULL, param_hash=phash, boot_id=boot_id, uptime_s=up_ms / 1000.0,
-            rx_bad_frames=bad)
+            rx_bad_frames=bad, travel_verified=bool(flags & fwapp.FLAG_TRAVEL_VERIFIED),
+            bottom_switch=bool(flags & fwapp.FLAG_BOTTOM_SWITCH))
         if self._session.ready and not flags & fwapp.FLAG_LINK_OK:
             self._note("board reports its link down (host silence or reset): handshaking again")
             self._session = _Session()

@@ -70,7 +70,7 @@ class Calibration:
     def offsets(self) -> dict[str, float]:
         if not self.ok:
             raise CalibrationError("; ".join(self.problems))
-        return {m.module: float(m.offset_rad) for m in self.modules  # type: ignore[arg-type]
+        return {m.module: float(m.offset_rad) for m in self.modules
                 if m.offset_rad is not None}
 
     def to_dict(self) -> dict[str, object]:

@@ -137,3 +137,16 @@ def read_sim_endpoints(path: Path | None = None) -> Endpoints:
 
     arms = {side: url for side in ("left", "right") if (url := endpoint(f"arm_{side}"))}
     return Endpoints(endpoint("lift"), endpoint("base"), arms, endpoint("grippers"))
+
+
+# -- the raw device table (for hil_sim.truth; added for issue 11's ground truth) -----------------
+def read_sim_devices(path: Path | None = None) -> dict[str, Any]:
+    """The running simulator's whole device table (name -> {"kind", "endpoint", ...}), also the
+    entries :func:`read_sim_endpoints` does not know (e.g. ``"truth"``); the same errors."""
+    target = path or sim_endpoints_path()
+    read_sim_endpoints(target)  # SimNotRunningError / ConfigError as there
+    try:
+        devices: dict[str, Any] = json.loads(target.read_text())["devices"]
+    except (OSError, ValueError, KeyError) as e:  # replaced or removed in between
+        raise SimNotRunningError(f"no running `yor sim`: {target} went away ({e})") from e
+    return devices

@@ -19,8 +19,11 @@ machinery itself (or ``on_error``) is logged, recorded in ``failure`` and also h
 
 from __future__ import annotations
 
+import ctypes
+import functools
 import logging
 import math
+import sys
 import threading
 import time
 from collections import deque
@@ -73,6 +76,26 @@ class LoopStats:
         for key, value in asdict(self).items():
             out[key] = None if isinstance(value, float) and not math.isfinite(value) else value
         return out
+
+
+def set_os_thread_name(name: str) -> None:
+    """Name the calling thread at the OS level (Linux ``comm``, 15 bytes: ``top -H``, ``ps -L``,
+    ``/proc/<pid>/task/<tid>/comm``), which Python 3.11's threading does not do. Best effort."""
+    libc = _libc()
+    if libc is not None:
+        libc.prctl(15, name.encode("utf-8", "replace")[:15], 0, 0, 0)  # PR_SET_NAME
+
+
+@functools.cache
+def _libc() -> ctypes.CDLL | None:
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl  # noqa: B018  (present on Linux; AttributeError elsewhere)
+    except (OSError, AttributeError):
+        return None
+    return libc
 
 
 def percentile(sorted_values: Sequence[float], q: float) -> float:
@@ -225,6 +248,7 @@ class FixedRateLoop:
             self._stop.wait(dt_s)
 
     def _thread_main(self) -> None:
+        set_os_thread_name(self.name)
         try:
             self._loop(None, reraise=False)  # logged, recorded and reported: nothing to add
         finally:

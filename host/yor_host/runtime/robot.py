@@ -46,9 +46,18 @@ subsystem alone (:meth:`~yor_host.safety.supervisor.Supervisor.reset_subsystem`)
 DISABLED, never moving, and needs an enable. The base is verified again after every reconnect,
 and every ``VERIFY_RETRY_S`` while its verification fails (it stays disabled meanwhile).
 
-*Inputs from the network interface* (another part of the runtime delivers them):
-:meth:`RobotRuntime.feed_slam` (the SLAM pose) and :meth:`RobotRuntime.feed_cloud` (a depth
-cloud); :meth:`RobotRuntime.navigate_to` / :meth:`RobotRuntime.cancel_navigation` for goals.
+*Inputs from the network interface* (:mod:`yor_host.api`, stamped with this runtime's clock on
+arrival minus the sender's declared latency): :meth:`RobotRuntime.feed_slam` (the SLAM pose) and
+:meth:`RobotRuntime.feed_cloud` (a depth cloud); :meth:`RobotRuntime.navigate_to` (the planner)
+and :meth:`RobotRuntime.move_to` (the paper's position controller without the planner,
+:class:`~yor_host.nav.tracker.MoveTo`) for goals, one at a time (a new goal of either kind
+replaces the other), :meth:`RobotRuntime.cancel_navigation` ending either. Both are stepped by
+the ``nav`` loop at the tracking rate and submitted as ``Source.NAVIGATION``: the navigation caps,
+the navigation watchdog and teleop takeover apply to a move_to as to a planned goal. A move_to in
+``map`` tracks the fused pose, in ``odom`` the wheel odometry, and a ``base`` delta is composed
+onto the odometry pose when it arrives and tracked in ``odom`` (a SLAM correction does not move
+a short relative move). The map frame starts at the odometry origin (the base's pose when the
+runtime started) until SLAM places it.
 
 **state()** — what the state stream publishes; a plain, JSON-ready dict. Keys (stable):
 
@@ -70,8 +79,11 @@ cloud); :meth:`RobotRuntime.navigate_to` / :meth:`RobotRuntime.cancel_navigation
   (all motors), ``park_phase``.
 - ``gripper_*``: ``position_rad`` (jaw servo shaft), ``effort_ma`` (its measured current: the
   grip force), ``goal_position_rad``, ``gripping`` (an object held); ``null`` before a read.
-- ``nav``: ``configured``; when configured ``phase``, ``goal`` (pose or ``null``),
-  ``stop_reason``, ``plans``, ``map_updates``, ``cost_updates``, ``slam_ok``.
+- ``nav``: ``configured``; when configured ``mode`` (``navigate_to``, ``move_to`` or ``""``),
+  ``phase`` (the navigator's, or a move_to's ``moving`` / ``arrived``), ``goal`` (pose or
+  ``null``), ``frame`` (the goal's: ``map``, or ``odom`` for a move_to in odom or base),
+  ``stop_reason``, ``plans``, ``map_updates``, ``cost_updates``, ``slam_ok``, ``slam_poses``
+  (fused), ``slam_verdicts`` (the fusion's verdict -> count) and ``clouds`` (received).
 - ``loops``: loop name -> ``{"iterations", "overruns", "period_p99_s", "step_p99_s",
   "errors"}``.
 """
@@ -82,6 +94,7 @@ import logging
 import math
 import sys
 import threading
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -114,6 +127,10 @@ PRESENCE_TIMEOUT_S = 0.5
 GRIPPER_RETRY_S = 1.0  # a gripper that does not answer: connect tried again this often
 SWITCH_INTERVAL_S = 0.0005  # the interpreter's thread switch interval while the runtime runs
 VERIFY_RETRY_S = 5.0  # a base whose verification failed (no reply, a wrong ID): verified again
+# state() (100 Hz for the state stream): the loops' statistics, percentiles over up to 10k samples
+# per loop (a sort each), recomputed this often, outside the runtime's lock (bench/bench_runtime.py:
+# 0.12-0.18 core-s/s and ~2 ms of every 10 ms with the lock held, when done at every call).
+LOOP_STATS_EVERY_S = 1.0
 _DROPOUT_LATCHES = ("feedback stale", "restarted while enabled")
 
 
@@ -126,6 +143,16 @@ class NavSetup:
     geometry: Any  # yor_host.nav.planner.GridGeometry
     shape: tuple[int, int]
     initial: SE2 = field(default_factory=SE2)
+
+    @classmethod
+    def from_config(cls, cfg: RobotConfig, initial: SE2 | None = None) -> NavSetup:
+        """The grid of ``[nav.grid]`` (cells of ``nav.mapping.grid_cell_size_m``); the initial
+        pose defaults to the odometry origin (the map frame starts where the base starts)."""
+        from yor_host.nav.planner import GridGeometry
+
+        g, cell = cfg.nav.grid, cfg.nav.mapping.grid_cell_size
+        return cls(GridGeometry(g.origin_x_m, g.origin_y_m, cell), g.shape(cell),
+                   SE2() if initial is None else initial)
 
 
 @dataclass
@@ -224,11 +251,24 @@ class RobotRuntime:
                                       self.clock.now(), clock=self.clock.now)
         self._cloud: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float] | None = None
         self._cloud_seq = 0
+        self._slam_count = 0
+        self._slam_verdicts: dict[str, int] = {}
+        # Poses from the network interface, fused by the nav loop (deque: thread-safe appends).
+        self._slam_queue: deque[tuple[SE2, float, bool, bool]] = deque(maxlen=256)
+        self._move: Any = None  # yor_host.nav.tracker.MoveTo while a move_to is the goal
+        self._move_frame = "map"  # the frame the move_to's target is tracked in: map / odom
+        self._move_phase = "moving"  # moving, arrived
+        self._move_reason = ""
+        self._move_last_s: float | None = None
+        self._nav_mode = ""  # "navigate_to", "move_to" or "" (the last goal's kind)
+        self._nav_note = ""  # why the last goal ended without arriving (cancelled, base stopped)
         self._cloud_done = {"costmap": 0, "mapping": 0}
         self.loops = self._make_loops()
         self._started = False
         self._stopped = False
         self._switch_interval: float | None = None
+        self._loop_summary: dict[str, dict[str, object]] = {}
+        self._loop_summary_at = -math.inf
         if self.wiring.gripper_note:
             self._event("grippers", self.wiring.gripper_note)
 
@@ -465,13 +505,51 @@ class RobotRuntime:
         from yor_host.nav.navigator import NavPhase
 
         stack = self.nav_stack
+        base = self.wiring.base
+        if base is not None and self._nav_mode:
+            with self.lock:
+                state = self.supervisor.state("base")
+            if state is not State.ENABLED:
+                # The base left ENABLED (e-stop, fault, disable): the goal ends; after an enable
+                # nothing resumes by itself.
+                self.cancel_navigation(f"{self._nav_mode} cancelled: the base is {state.value}")
         with self.nav_lock:
-            cmd = stack.step(self.clock.now())
-            active = stack.navigator.phase in (NavPhase.FOLLOWING, NavPhase.DOCKING,
-                                               NavPhase.WAITING_FOR_MAP)
+            while self._slam_queue:
+                self._fuse_slam(*self._slam_queue.popleft())
+            if self._move is not None:
+                cmd, active = self._step_move(self.clock.now())
+            else:
+                cmd = stack.step(self.clock.now())
+                active = stack.navigator.phase in (NavPhase.FOLLOWING, NavPhase.DOCKING,
+                                                   NavPhase.WAITING_FOR_MAP)
         if active and self.wiring.base is not None:
             with self.locked() as now:
                 self.supervisor.submit(Source.NAVIGATION, "base", cmd, now)
+
+    def _step_move(self, now: float) -> tuple[Any, bool]:
+        """One MoveTo step (under the nav lock): the command and whether to submit it. Stops
+        (a zero command) on a pose older than ``nav.navigator.pose_timeout_s``; on arrival the
+        zero command is submitted once more and the move ends."""
+        from yor_host.kinematics.swerve import ChassisSpeeds
+
+        move, stack, n = self._move, self.nav_stack, self.cfg.nav.navigator
+        if self._move_phase == "arrived":
+            return ChassisSpeeds(), False
+        last = self._move_last_s
+        self._move_last_s = now
+        dt = min(n.max_dt_s, now - last) if last is not None and now > last else 1e-3
+        age = now - stack.fusion.stamp  # the fusion is fed every odometry increment
+        if age > n.pose_timeout_s:
+            self._move_reason = (f"pose is {age:.3f} s old (> nav.navigator.pose_timeout_s "
+                                 f"{n.pose_timeout_s} s)")
+            return ChassisSpeeds(), True
+        self._move_reason = ""
+        pose = stack.pose if self._move_frame == "map" else self.odometry_pose
+        cmd = move.step(pose, dt)
+        if move.done:
+            self._move_phase = "arrived"
+            return ChassisSpeeds(), True
+        return cmd, True
 
     def _take_cloud(self, who: str) -> tuple[Any, Any, float] | None:
         cloud = self._cloud
@@ -509,14 +587,24 @@ class RobotRuntime:
 
     # -- navigation inputs ---------------------------------------------------------------------
     def feed_slam(self, pose: SE2, stamp: float, ok: bool = True,
-                  loop_closure: bool = False) -> str:
+                  loop_closure: bool = False, wait: bool = True) -> str:
         """One SLAM pose (its stamp on the runtime clock); the fusion's verdict, or "no
-        navigation" when none is configured."""
+        navigation" when none is configured. ``wait=False`` (the network interface): queued,
+        never waiting for the navigation's lock (mapping holds it for tens of ms); the ``nav``
+        loop fuses the queued poses, in order, at its next step ("queued")."""
         if self.nav_stack is None:
             return "no navigation"
+        if not wait:
+            self._slam_queue.append((pose, float(stamp), ok, loop_closure))
+            return "queued"
         with self.nav_lock:
-            verdict: str = self.nav_stack.on_slam(pose, stamp, ok, loop_closure)
-            return verdict
+            return self._fuse_slam(pose, stamp, ok, loop_closure)
+
+    def _fuse_slam(self, pose: SE2, stamp: float, ok: bool, loop_closure: bool) -> str:
+        self._slam_count += 1
+        verdict: str = self.nav_stack.on_slam(pose, stamp, ok, loop_closure)
+        self._slam_verdicts[verdict] = self._slam_verdicts.get(verdict, 0) + 1
+        return verdict
 
     def feed_cloud(self, points_camera: npt.ArrayLike, base_t_camera: npt.ArrayLike,
                    stamp: float) -> None:
@@ -527,14 +615,49 @@ class RobotRuntime:
         self._cloud_seq += 1
 
     def navigate_to(self, goal: SE2, dock: bool = False, name: str = "") -> None:
+        """Plan and drive to a map-frame goal (replaces a move_to)."""
         if self.nav_stack is None:
             raise SupervisorError("navigate_to refused: no navigation configured in this runtime")
         with self.nav_lock:
+            self._move = None
+            self._nav_mode = "navigate_to"
             self.nav_stack.navigator.set_goal(goal, dock=dock, name=name)
+            self._nav_note = ""
 
-    def cancel_navigation(self) -> None:
+    def move_to(self, target: SE2, frame: str = "map") -> SE2:
+        """Drive straight to ``target`` with the position controller (no planner; replaces a
+        planned goal). ``frame``: ``map`` (absolute, the fused pose), ``odom`` (absolute, the
+        wheel odometry) or ``base`` (a delta from the base's pose now, tracked in odom).
+        Returns the target in the frame it is tracked in."""
+        from yor_host.nav.tracker import MoveTo
+
+        if self.nav_stack is None:
+            raise SupervisorError("move_to refused: no navigation configured in this runtime")
+        if frame not in ("map", "odom", "base"):
+            raise SupervisorError(f"move_to refused: frame {frame!r} not one of map, odom, base")
+        if not all(math.isfinite(v) for v in (target.x, target.y, target.theta)):
+            raise SupervisorError(f"move_to refused: target {target} must be finite")
+        move = MoveTo(self.cfg.nav.tracker)
+        with self.nav_lock:
+            if frame == "base":
+                target = self.odometry_pose.compose(target)
+            move.set_target(target)
+            self.nav_stack.navigator.cancel()
+            self._move = move
+            self._move_frame = "map" if frame == "map" else "odom"
+            self._move_phase, self._move_reason, self._move_last_s = "moving", "", None
+            self._nav_mode = "move_to"
+            self._nav_note = ""
+        return target
+
+    def cancel_navigation(self, why: str = "cancelled") -> None:
+        """End the goal of either kind (the base then decelerates through the supervisor)."""
         if self.nav_stack is not None:
             with self.nav_lock:
+                if self._nav_mode:
+                    self._nav_note = why
+                self._move = None
+                self._nav_mode = ""
                 self.nav_stack.navigator.cancel()
 
     # -- start / stop --------------------------------------------------------------------------
@@ -630,14 +753,23 @@ class RobotRuntime:
                     "effort_ma": gs.current_ma if gs is not None else None,
                     "goal_position_rad": gs.goal_position_rad if gs is not None else None,
                     "gripping": gs.gripping if gs is not None else None})
-            out["loops"] = {loop.name: {k: v for k, v in loop.stats().to_dict().items()
-                                        if k in ("iterations", "overruns", "period_p99_s",
-                                                 "step_p99_s", "errors")}
-                            for loop in self.loops}
+        out["loops"] = self._loops_summary(now)
         out["nav"] = self._nav_state()
         if self.nav_stack is not None and "base" in out:
             out["base"]["fused_pose"] = _pose(self.nav_stack.pose)
         return out
+
+    def _loops_summary(self, now: float) -> dict[str, dict[str, object]]:
+        """The loops' statistics for state(), refreshed every ``LOOP_STATS_EVERY_S`` (each loop's
+        stats() takes only that loop's lock)."""
+        if now - self._loop_summary_at >= LOOP_STATS_EVERY_S or not self._loop_summary:
+            self._loop_summary = {
+                loop.name: {k: v for k, v in loop.stats().to_dict().items()
+                            if k in ("iterations", "overruns", "period_p99_s", "step_p99_s",
+                                     "errors")}
+                for loop in self.loops}
+            self._loop_summary_at = now
+        return self._loop_summary
 
     def _common(self, name: str, now: float) -> dict[str, Any]:
         sup = self.supervisor
@@ -675,12 +807,22 @@ class RobotRuntime:
         with self.nav_lock:
             status = stack.navigator.status()
             goal = status.goal
-            return {"configured": True, "phase": status.phase.value,
-                    "goal": None if goal is None else {**(_pose(goal.pose) or {}),
-                                                       "dock": goal.dock, "name": goal.name},
-                    "stop_reason": status.stop_reason, "plans": status.plans,
-                    "map_updates": stack.map_updates, "cost_updates": stack.cost_updates,
-                    "slam_ok": stack.slam_ok}
+            out: dict[str, Any] = {
+                "configured": True, "mode": self._nav_mode, "phase": status.phase.value,
+                "goal": None if goal is None else {**(_pose(goal.pose) or {}),
+                                                   "dock": goal.dock, "name": goal.name},
+                "frame": "map", "stop_reason": status.stop_reason or self._nav_note,
+                "plans": status.plans,
+                "map_updates": stack.map_updates, "cost_updates": stack.cost_updates,
+                "slam_ok": stack.slam_ok, "slam_poses": self._slam_count,
+                "slam_verdicts": dict(self._slam_verdicts),
+                "clouds": self._cloud_seq}
+            move = self._move
+            if move is not None:
+                out.update({"phase": self._move_phase, "frame": self._move_frame,
+                            "goal": {**(_pose(move.target) or {}), "dock": False, "name": ""},
+                            "stop_reason": self._move_reason})
+            return out
 
     def loop_stats(self) -> dict[str, dict[str, object]]:
         return {loop.name: loop.stats().to_dict() for loop in self.loops}

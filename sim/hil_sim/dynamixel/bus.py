@@ -96,6 +96,7 @@ class EmulatedDynamixelBus:
         self.stats = BusStats()
         self.lock = threading.RLock()
         self._corrupt_next = 0
+        self._misplaced_next = 0
         self._master: int | None = None
         self._slave: int | None = None
         self._port: str | None = None
@@ -153,6 +154,13 @@ class EmulatedDynamixelBus:
     def inject_hardware_error(self, dxl_id: int, bits: int) -> None:
         with self.lock:
             self.servos[dxl_id].inject_hardware_error(bits)
+
+    def misplaced_replies(self, count: int) -> None:
+        """Answer the next ``count`` requests with a valid status of the wrong length (one data
+        byte more): what a host sees when a late reply to an earlier, longer request arrives in
+        place of the one it waits for."""
+        with self.lock:
+            self._misplaced_next = count
 
     def corrupt_replies(self, count: int) -> None:
         """Send the next ``count`` status packets with a wrong CRC (noise on the bus)."""
@@ -219,6 +227,9 @@ class EmulatedDynamixelBus:
         if self._master is None:
             return
         with self.lock:
+            if self._misplaced_next > 0 and len(reply) >= 11:
+                self._misplaced_next -= 1
+                reply = encode_status(reply[4], reply[8], bytes(reply[9:-2]) + b"\x00")
             if self._corrupt_next > 0:
                 self._corrupt_next -= 1
                 self.stats.corrupted_replies += 1

@@ -16,6 +16,16 @@ Environment, read at import:
   the same period: fault injection from the simulator process at run time.
 - ``YOR_SIM_RESET_CAUSE_FILE``: if set, where a reset leaves its cause for the next boot's
   ``machine.reset_cause()``; ``YOR_SIM_RESET_CAUSE=wdt`` forces a watchdog cause instead.
+- ``YOR_SIM_BOTTOM_SWITCH``: ``1`` = a bottom limit switch is wired to GP10 (normally open to
+  GND, closed within BOTTOM_SWITCH_M of the bottom); otherwise GP10 reads its pull-up.
+- ``YOR_SIM_WDT_EXACT``: ``1`` = the watchdog resets after exactly the firmware's timeout. By
+  default it waits at least ``WDT_SIM_MIN_MS``: the simulated watchdog already leaves out the
+  time the OS kept the process from a CPU and the simulator's own file exchange, but on a loaded
+  machine a process still loses tens of ms now and then that the board never would, and a
+  150 ms watchdog would reset the emulated board under other tests. Fault tests set it; a
+  test's hand-driven clock (``init(clock=...)``) is always exact.
+- ``YOR_SIM_HANG_PATH``: if set, a file there (checked at the truth period, then removed) makes
+  the firmware hang: :func:`hang` (``hil_sim.pico.EmulatedPico.hang_firmware`` writes it).
 
 Wiring mirrored here (see docs/wiring.md): the hardware e-stop also cuts the motor supply, so
 while the loop is open the plant coasts whatever the bridge inputs say.
@@ -35,12 +45,15 @@ R_EN_PIN = 6
 L_EN_PIN = 7
 ESTOP_PIN = 8
 MAINT_PIN = 9
+BOTTOM_SWITCH_PIN = 10  # the optional bottom limit switch (board_rp2.BOTTOM_SWITCH_PIN when fitted)
+BOTTOM_SWITCH_M = 0.0005  # it closes in the last 0.5 mm of travel
 LED_PIN = 25
 
 RESET_EXIT_CODE = 42  # SystemExit status of machine.reset() and of a watchdog expiry
 SYS_CLOCK_HZ = 125_000_000  # Hz; PWM TOP = SYS_CLOCK_HZ / freq - 1 (divider 1)
 MIN_STEP_US = 200  # µs; reads closer together than this reuse the last plant state
 TRUTH_PERIOD_US = 20_000  # µs between truth/ctrl file exchanges
+WDT_SIM_MIN_MS = 1000  # ms: the shortest watchdog the emulated board enforces unless YOR_SIM_WDT_EXACT
 
 # Pin modes as numbers (machine.Pin uses the same values).
 MODE_IN = 0
@@ -81,7 +94,9 @@ def init(plant=None, estop_open=None, maint_held=None, clock=None) -> None:
     """
     global _plant, _now, _last_us, _estop_open, _maint_held, _modes, _levels, _pwm_top
     global _pwm_duty, _wdt_timeout_us, _wdt_fed_us, _io_last_us, _drive
+    global _wdt_gap_max_us, _hang_us, _hang_to_reset_us, _wdt_fed_wait_us, _schedstat
     _now = clock or _ticks_us
+    _schedstat = clock is None
     if plant is None:
         text = os.getenv("YOR_SIM_PLANT")
         seed = os.getenv("YOR_SIM_SEED")
@@ -95,6 +110,10 @@ def init(plant=None, estop_open=None, maint_held=None, clock=None) -> None:
     _pwm_duty = {}  # pin -> duty_u16
     _wdt_timeout_us = 0  # 0 = not started
     _wdt_fed_us = 0
+    _wdt_gap_max_us = 0
+    _wdt_fed_wait_us = 0
+    _hang_us = None
+    _hang_to_reset_us = None
     _drive = (0.0, False)
     _last_us = _now()
     _io_last_us = _last_us
@@ -165,6 +184,9 @@ def truth() -> dict:
         "motor_powered": enabled and not _estop_open,
         "estop_open": _estop_open,
         "maint_held": _maint_held,
+        "wdt_feed_gap_max_ms": _wdt_gap_max_us / 1000.0,  # the loop's worst period so far
+        "hung": _hang_us is not None,
+        "hang_to_reset_ms": None if _hang_to_reset_us is None else _hang_to_reset_us / 1000.0,
     }
 
 
@@ -197,6 +219,10 @@ def pin_read(pin: int) -> int:
         return 1 if _estop_open else 0
     if pin == MAINT_PIN:  # jumper to GND
         return 0 if _maint_held else (1 if pull == PULL_UP else 0)
+    if pin == BOTTOM_SWITCH_PIN and _env_flag("YOR_SIM_BOTTOM_SWITCH"):
+        advance()
+        if _plant.position_m <= BOTTOM_SWITCH_M:
+            return 0
     if pin in (ENC_A_PIN, ENC_B_PIN):
         s = _GRAY[encoder_counts() & 3]
         return s & 1 if pin == ENC_A_PIN else s >> 1
@@ -240,21 +266,92 @@ def pwm_duty(pin: int) -> int:
 
 # --- watchdog and reset ---------------------------------------------------------------------
 
+def _runqueue_wait_us() -> int:
+    """µs this process has spent runnable but waiting for a CPU (Linux schedstat); 0 if unknown.
+
+    The RP2040's watchdog counts time the firmware had; a process on a loaded machine also loses
+    time it never had, so the simulated watchdog leaves that out (it still counts sleeping and
+    running, so a hung or oversleeping loop is reset as on the board). Only on the real clock:
+    a test's hand-driven clock has no such time."""
+    if not _schedstat:
+        return 0
+    try:
+        with open("/proc/self/schedstat") as f:
+            return int(f.read().split()[1]) // 1000
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def _wdt_elapsed_us() -> int:
+    """Watchdog time since the last feed: wall time minus the time spent waiting for a CPU and
+    in the simulator's own file exchange (neither exists on the board)."""
+    wall = _dt_us(_wdt_fed_us)
+    if wall <= _wdt_timeout_us:
+        return wall  # cheap path: no file read while well fed
+    return wall - (_runqueue_wait_us() - _wdt_fed_wait_us) - (_sim_io_us - _wdt_fed_io_us)
+
+
 def watchdog_start(timeout_ms: int) -> None:
-    global _wdt_timeout_us, _wdt_fed_us
+    global _wdt_timeout_us, _wdt_fed_us, _wdt_gap_max_us, _wdt_fed_wait_us, _wdt_fed_io_us
+    if _schedstat and not _env_flag("YOR_SIM_WDT_EXACT") and timeout_ms < WDT_SIM_MIN_MS:
+        timeout_ms = WDT_SIM_MIN_MS
     _wdt_timeout_us = timeout_ms * 1000
     _wdt_fed_us = _now()
+    _wdt_fed_wait_us = _runqueue_wait_us()
+    _wdt_fed_io_us = _sim_io_us
+    _wdt_gap_max_us = 0
 
 
 def watchdog_feed() -> None:
-    global _wdt_fed_us
+    global _wdt_fed_us, _wdt_gap_max_us, _wdt_fed_wait_us, _wdt_fed_io_us
     check_watchdog()
-    _wdt_fed_us = _now()
+    wait = _runqueue_wait_us()
+    now = _now()
+    gap = _ticks_diff(now, _wdt_fed_us) - (wait - _wdt_fed_wait_us) - (_sim_io_us - _wdt_fed_io_us)
+    if gap > _wdt_gap_max_us:
+        _wdt_gap_max_us = gap  # the loop's worst period as the watchdog counts it
+    _wdt_fed_us = now
+    _wdt_fed_wait_us = wait
+    _wdt_fed_io_us = _sim_io_us
+
+
+# --- firmware hang (fault injection; the YOR firmware-hang hook) -----------------------------
+
+def hang() -> None:
+    """The firmware stops servicing its loop, stuck inside this hardware access.
+
+    As on the board, the PWM keeps its last duty and the plant moves on with it; nothing but the
+    hardware watchdog (checked here every millisecond, as its timer would count) ends it: the
+    reset releases every pin, so the motor is off from that moment. Without a watchdog it hangs
+    until the process is killed.
+    """
+    global _hang_us, _hang_wait_us, _hang_io_us
+    _hang_wait_us = _runqueue_wait_us()
+    _hang_io_us = _sim_io_us
+    _hang_us = _now()
+    sleep_ms = getattr(time, "sleep_ms", None)
+    while True:
+        advance(True)
+        check_watchdog()
+        if sleep_ms is not None:
+            sleep_ms(1)
+        else:
+            time.sleep(0.001)
+
+
+def _maybe_hang() -> None:
+    if not _hang_path:
+        return
+    try:
+        os.remove(_hang_path)
+    except OSError:
+        return  # no request
+    hang()
 
 
 def check_watchdog() -> None:
     """Lazily enforce the watchdog: reset if it expired before this hardware access."""
-    if _wdt_timeout_us and _dt_us(_wdt_fed_us) > _wdt_timeout_us:
+    if _wdt_timeout_us and _wdt_elapsed_us() > _wdt_timeout_us:
         hard_reset("wdt")
 
 
@@ -264,6 +361,12 @@ def hard_reset(cause: str = "reset") -> None:
     *cause* ("wdt" or "reset") is kept in ``YOR_SIM_RESET_CAUSE_FILE`` when that is set, for the
     next boot's ``machine.reset_cause()`` (the RP2040 keeps its watchdog reason across a reset).
     """
+    global _drive, _hang_to_reset_us
+    advance(True)
+    if _hang_us is not None:  # in watchdog time, as the watchdog counted it
+        _hang_to_reset_us = (_dt_us(_hang_us) - (_runqueue_wait_us() - _hang_wait_us)
+                             - (_sim_io_us - _hang_io_us))
+    _drive = (0.0, False)  # the reset releases the pins: the enables' pull-downs coast the bridge
     if _io_path_set:
         _exchange_files(True)
     if _cause_path:
@@ -289,20 +392,31 @@ def take_reset_cause() -> str:
 
 _truth_path = os.getenv("YOR_SIM_TRUTH_PATH")
 _ctrl_path = os.getenv("YOR_SIM_CTRL_PATH")
-_io_path_set = bool(_truth_path or _ctrl_path)
+_hang_path = os.getenv("YOR_SIM_HANG_PATH")
+_io_path_set = bool(_truth_path or _ctrl_path or _hang_path)
 _cause_path = os.getenv("YOR_SIM_RESET_CAUSE_FILE")
 
 
 def _exchange_files(force: bool) -> None:
-    global _io_last_us, _estop_open, _maint_held
+    global _io_last_us, _sim_io_us
     if not force and _dt_us(_io_last_us) < TRUTH_PERIOD_US:
         return
-    _io_last_us = _now()
+    _io_last_us = t0 = _now()
+    try:
+        _exchange(force)
+    finally:
+        _sim_io_us += _dt_us(t0)  # the simulator's time, which the watchdog leaves out
+
+
+def _exchange(force: bool) -> None:
+    global _estop_open, _maint_held
     if _truth_path:
         tmp = _truth_path + ".tmp"
         with open(tmp, "w") as f:
             f.write(json.dumps(truth()))
         os.rename(tmp, _truth_path)
+    if _hang_path and not force:
+        _maybe_hang()
     if _ctrl_path:
         try:
             with open(_ctrl_path) as f:
@@ -327,5 +441,14 @@ _pwm_top: dict = {}
 _pwm_duty: dict = {}
 _wdt_timeout_us = 0
 _wdt_fed_us = 0
+_wdt_gap_max_us = 0
+_wdt_fed_wait_us = 0
+_wdt_fed_io_us = 0
+_sim_io_us = 0
+_schedstat = True
+_hang_us = None
+_hang_wait_us = 0
+_hang_io_us = 0
+_hang_to_reset_us = None
 _drive = (0.0, False)
 init()

@@ -16,12 +16,22 @@ import struct
 
 from . import FIRMWARE_VERSION, control, params, protocol, ticks
 
+PERIOD_MS = 5  # main.py's control period: 200 Hz
+# The RP2040 hardware watchdog (main.py starts it): a loop that stops feeding it for this long
+# resets the board, which comes up with the motor off. 150 ms = 30 control periods; the loop's
+# worst step on the MicroPython unix port is measured by tests/firmware/test_watchdog_hang.py
+# (a few ms, well below it), and it stays below the link timeout (250 ms, at most 300), so a hung
+# loop is cut off before the host's silence would be, at most 5.3 mm of travel at 35 mm/s.
+WDT_TIMEOUT_MS = 150
+
 FLAG_HOMED = 0x01
 FLAG_ESTOP_IN = 0x02
 FLAG_LINK_OK = 0x04
 FLAG_PARAMS_SET = 0x08
 FLAG_AT_TARGET = 0x10
 FLAG_MAINT = 0x20
+FLAG_TRAVEL_VERIFIED = 0x40  # homed on evidence of the whole operating range (see control.py)
+FLAG_BOTTOM_SWITCH = 0x80  # a bottom limit switch is fitted and reads closed
 
 _MOTION = (protocol.HOME, protocol.MOVE, protocol.VELOCITY)
 
@@ -133,6 +143,9 @@ class LiftApp:
         p = params.unpack(payload)
         bad = params.validate(p)
         if bad is not None:
+            # The field, the kind of bound and the limit first, then the ACK that refuses.
+            self._send(protocol.REFUSAL, protocol.pack_refusal(protocol.PARAMS, seq, bad[0],
+                                                               bad[2], bad[3]))
             self._ack(protocol.PARAMS, seq, protocol.BAD_PARAM, bad[0])
             return
         self.params = p
@@ -142,7 +155,8 @@ class LiftApp:
         self._ack(protocol.PARAMS, seq, protocol.OK)
 
     # -- periodic ------------------------------------------------------------------------------
-    def step(self, now_ms, counts, estop_in):
+    def step(self, now_ms, counts, estop_in, bottom_in=None):
+        """bottom_in: the bottom limit switch (True = closed), None when none is fitted."""
         if self._prev_ms is not None:
             self.uptime_ms += max(0, ticks.diff(now_ms, self._prev_ms))
         self._prev_ms = now_ms
@@ -153,7 +167,7 @@ class LiftApp:
             self.ctl.stop()
         if self.maintenance_requested:
             self.ctl.stop()
-        duty, enable = self.ctl.step(now_ms, counts, estop_in)
+        duty, enable = self.ctl.step(now_ms, counts, estop_in, bottom_in)
         if not self.link_ok and self.ctl.state in (control.HOMING, control.MOVING,
                                                   control.VELOCITY):
             self.ctl.stop()
@@ -178,6 +192,10 @@ class LiftApp:
             f |= FLAG_AT_TARGET
         if self.maintenance_requested:
             f |= FLAG_MAINT
+        if self.ctl.homed and self.ctl.travel_verified:
+            f |= FLAG_TRAVEL_VERIFIED
+        if self.ctl.bottom_in:
+            f |= FLAG_BOTTOM_SWITCH
         return f
 
     def _send_status(self, now_ms):

@@ -10,6 +10,19 @@ v_cmd = ref_vel + kp_pos * (ref_pos - travel), clamped to +-v_max; a velocity PI
 turns it into duty. Anti-windup: the integrator is clamped to +-i_max and frozen while the output
 saturates in the integrating direction; the reference never leads the measured travel by more
 than max_lag_um, so a long saturation cannot store a lurch in the reference either.
+
+Homing takes a stall as the bottom end only on evidence (``_homing``, ``_home_verdict``): it first
+backs off up HOME_BACKOFF_UM (the encoder must count, in the right direction), then descends at
+v_home_um_s onto the end stop with the duty held to HOME_DUTY_MAX; the stall is accepted only when
+the counts moved in at least one direction (else ``homing_no_counts``: a dead encoder or a jammed
+column), the descent covered at least the back-off, the column stopped abruptly from speed as at a
+rigid end stop (a gradual stop is something being squeezed), and, with a bottom switch fitted
+(``bottom_in`` not None), the switch opened on the way up and is closed at the stall; otherwise
+``homing_not_bottom``. A rigid block under the carriage looks like the end stop to every signal
+this board has (counts and duty; no current sense), so the travel found afterwards decides
+without a switch: until the column has been up to the soft maximum since homing, any travel above
+the highest seen so far (the frontier) is entered at homing speed, and a stall up there, short of
+the configured column, or travel below the zero, latches ``travel_mismatch`` and un-homes.
 """
 
 from . import ticks
@@ -33,7 +46,11 @@ F_ESTOP = 0x04  # e-stop input tripped (latched until released + CLEAR)
 F_LINK = 0x08  # host silent past link_timeout_ms (cleared by a new handshake)
 F_HOMING = 0x10  # homing did not find the end in time (latched)
 F_WDT_RESET = 0x20  # this boot followed a watchdog reset (informational)
-LATCHED = F_STALL | F_ENCODER | F_ESTOP | F_HOMING
+F_HOME_NO_COUNTS = 0x40  # homing drove up and down and saw no counts: dead encoder or jam (latched)
+F_HOME_NOT_BOTTOM = 0x80  # homing's stall had not the bottom end stop's evidence (latched)
+F_TRAVEL = 0x100  # after homing the column's travel contradicted the configured one (latched)
+LATCHED = (F_STALL | F_ENCODER | F_ESTOP | F_HOMING | F_HOME_NO_COUNTS | F_HOME_NOT_BOTTOM
+           | F_TRAVEL)
 FAULT_NAMES = (
     (F_STALL, "stall"),
     (F_ENCODER, "encoder"),
@@ -41,7 +58,17 @@ FAULT_NAMES = (
     (F_LINK, "link_timeout"),
     (F_HOMING, "homing_timeout"),
     (F_WDT_RESET, "watchdog_reset"),
+    (F_HOME_NO_COUNTS, "homing_no_counts"),
+    (F_HOME_NOT_BOTTOM, "homing_not_bottom"),
+    (F_TRAVEL, "travel_mismatch"),
 )
+
+# Homing evidence (firmware constants, not parameters: the host cannot loosen them).
+HOME_BACKOFF_UM = 5000  # first up by 5 mm: the encoder must count, and the right way
+HOME_DUTY_MAX = 0.5  # duty bound while homing (see _home_duty_bound): no runaway without counts
+HOME_TOL_UM = 1000  # the descent must cover the back-off to within 1 mm
+HOME_SOFT_UM = 1000  # from half homing speed to standstill within 1 mm: a rigid stop
+TRAVEL_TOL_UM = 2000  # travel below -2 mm contradicts the zero
 
 _VEL_WINDOW = 8  # samples in the velocity estimate (40 ms at 200 Hz)
 _DT_MAX_MS = 50  # a longer gap (a stalled loop) is integrated as 50 ms
@@ -80,6 +107,17 @@ class LiftControl:
         self._settle_ms = 0
         self._home_ms = 0
         self._against_um = 0.0
+        self._h_phase = 0
+        self._h_start = None
+        self._h_max = 0
+        self._h_min = 0
+        self._h_up_um = 0
+        self._h_slow = None
+        self._h_fast = False
+        self._h_sw_open = False
+        self.frontier_um = 0
+        self.travel_verified = False
+        self.bottom_in = None
         self.set_params(params)
 
     def set_params(self, params):
@@ -101,6 +139,13 @@ class LiftControl:
         self._begin(HOMING, now_ms)
         self._home_ms = 0
         self.homed = False
+        self.travel_verified = False
+        self._h_phase = 0
+        self._h_start = None  # the counts at the first homing step
+        self._h_up_um = 0
+        self._h_slow = None
+        self._h_fast = False
+        self._h_sw_open = False
         return 0
 
     def move_to(self, target_um, now_ms):
@@ -184,7 +229,9 @@ class LiftControl:
         else:
             self.velocity_um_s = 0
 
-    def step(self, now_ms, counts, estop_in):
+    def step(self, now_ms, counts, estop_in, bottom_in=None):
+        """bottom_in: the bottom limit switch (True = closed, at the bottom), None = not fitted."""
+        self.bottom_in = bottom_in
         if self._last_ms is None:
             dt_ms = 0
             dcounts = 0
@@ -210,13 +257,16 @@ class LiftControl:
         if self.state == FAULT:
             return 0, False
 
+        if self.homed and self._check_travel():
+            return 0, False
+
         if self.state in (IDLE, UNHOMED):
             self._idle_outputs()
             return 0, True
 
         dt = dt_ms / 1000.0
         if self.state == HOMING:
-            v_cmd = self._homing(dt_ms, dcounts)
+            v_cmd = self._homing(dt_ms, dcounts, counts)
         elif self.state == VELOCITY:
             if ticks.diff(now_ms, self._vel_cmd_ms) > p["vel_timeout_ms"]:
                 self.stop()  # the command expired: stop, do not coast on
@@ -225,42 +275,123 @@ class LiftControl:
         else:
             v_cmd = self._position_ref(dt)
         if self.state not in (HOMING, MOVING, VELOCITY):
-            return 0, True
+            return 0, self.state != FAULT
 
         duty = self._velocity_loop(v_cmd, dt)
+        if self.state == HOMING:
+            bound = self._home_duty_bound()
+            duty = _clamp(duty, -bound, bound)
         self._check_motion(dt_ms, dcounts, duty)
         if self.state not in (HOMING, MOVING, VELOCITY):
             return 0, self.state != FAULT
         self.duty = int(duty * DUTY_FULL)
         return self.duty, True
 
-    def _homing(self, dt_ms, dcounts):
+    def _homing(self, dt_ms, dcounts, counts):
         p = self.p
         self._home_ms += dt_ms
-        limit_ms = (p["travel_um"] * 1500) // p["v_home_um_s"] + 2000
+        limit_ms = (p["travel_um"] * 1500) // p["v_home_um_s"] + 4000
         if self._home_ms > limit_ms:
             self._latch(F_HOMING, FAULT)
             return 0.0
-        # Stalled at the bottom: that is the end being found, not a fault.
+        if self._h_start is None:
+            self._h_start = self._h_max = self._h_min = counts
+        if counts > self._h_max:
+            self._h_max = counts
+        if counts < self._h_min:
+            self._h_min = counts
         if dcounts == 0 and abs(self.duty) >= p["stall_duty"] * DUTY_FULL:
             self._still_ms += dt_ms
         elif dcounts != 0:
             self._still_ms = 0
-        if self._still_ms >= p["stall_ms"]:
-            self.zero_counts = self._last_counts
-            self.travel_um = 0
-            self._hist_t = []
-            self._hist_x = []
-            self.velocity_um_s = 0
-            self.homed = True
-            self.state = IDLE
-            self._idle_outputs()
-            return 0.0
-        # Ramp to -v_home; the reference follows the measurement so no position error builds.
+        v_home = float(p["v_home_um_s"])
+        if self._h_phase == 0:
+            # Back off up: the encoder has to count (a stall here is the top, a jam or no encoder).
+            up_um = (counts - self._h_start) * self._um_per_count
+            if up_um >= HOME_BACKOFF_UM or self._still_ms >= p["stall_ms"]:
+                self._h_up_um = int(up_um) if up_um > 0 else 0
+                self._h_phase = 1
+                self._still_ms = 0
+                self._integ = 0.0
+            v_des = v_home
+        else:
+            if self.bottom_in is False:
+                self._h_sw_open = True
+            # Where the descent, once at speed, fell below half homing speed (None while at it).
+            if self.velocity_um_s <= -0.5 * v_home:
+                self._h_slow = None
+                self._h_fast = True
+            elif self._h_slow is None and self._h_fast:
+                self._h_slow = counts
+            if self._still_ms >= p["stall_ms"]:
+                self._home_verdict(counts)
+                return 0.0
+            v_des = -v_home
         dt = dt_ms / 1000.0
-        self._ref_vel = self._ramp(self._ref_vel, -float(p["v_home_um_s"]), dt)
+        # Ramp toward v_des; the reference follows the measurement so no position error builds.
+        self._ref_vel = self._ramp(self._ref_vel, v_des, dt)
         self._ref_pos = float(self.travel_um)
         return self._ref_vel
+
+    def _home_duty_bound(self):
+        """Twice the feed-forward of homing speed (at least stall_duty + 0.1, so a stall is seen),
+        never above HOME_DUTY_MAX: without encoder feedback the column stays near homing speed."""
+        p = self.p
+        b = 2.0 * p["kff_vel"] * p["v_home_um_s"] / 1000.0
+        if b < p["stall_duty"] + 0.1:
+            b = p["stall_duty"] + 0.1
+        return b if b < HOME_DUTY_MAX else HOME_DUTY_MAX
+
+    def _home_verdict(self, counts):
+        """The descent stalled: the bottom end stop, or a fault naming why not."""
+        p = self.p
+        upc = self._um_per_count
+        if self._h_max == self._h_start and self._h_min == self._h_start:
+            self._latch(F_HOME_NO_COUNTS, FAULT)  # driven both ways, not one count
+            return
+        down_um = (self._h_max - counts) * upc
+        slow_um = 0 if self._h_slow is None else (self._h_slow - counts) * upc
+        if (down_um + HOME_TOL_UM < self._h_up_um or down_um > p["travel_um"] + HOME_TOL_UM
+                or slow_um > HOME_SOFT_UM
+                or (self.bottom_in is not None and not (self.bottom_in and self._h_sw_open))):
+            self._latch(F_HOME_NOT_BOTTOM, FAULT)
+            return
+        self.zero_counts = counts
+        self.travel_um = 0
+        self._hist_t = []
+        self._hist_x = []
+        self.velocity_um_s = 0
+        self.homed = True
+        self.frontier_um = int(down_um)  # explored on the way down
+        self.travel_verified = self.bottom_in is not None  # the switch is the evidence
+        self.state = IDLE
+        self._idle_outputs()
+
+    def _check_travel(self):
+        """After homing: the frontier, and travel below the zero (True when it latched)."""
+        if self.travel_um > self.frontier_um:
+            self.frontier_um = self.travel_um
+        p = self.p
+        if not self.travel_verified and self.frontier_um >= p["soft_max_um"] - p["pos_tol_um"]:
+            self.travel_verified = True  # the whole operating range explored without a stop
+        if self.travel_um < -TRAVEL_TOL_UM:
+            self._travel_fault()
+            return True
+        return False
+
+    def _travel_fault(self):
+        self.homed = False
+        self.travel_verified = False
+        self._latch(F_TRAVEL, FAULT)
+
+    def _up_cap(self, v_des):
+        """Above the explored travel, and closing in on it, no faster than homing speed."""
+        if v_des <= 0 or self.travel_verified:
+            return v_des
+        v_home = float(self.p["v_home_um_s"])
+        room = self.frontier_um - self._ref_pos
+        cap = v_home if room <= 0 else (v_home * v_home + 2.0 * self.p["a_max_um_s2"] * room) ** 0.5
+        return v_des if v_des < cap else cap
 
     def _ramp(self, v, v_des, dt):
         dv = self.p["a_max_um_s2"] * dt
@@ -280,6 +411,7 @@ class LiftControl:
             v_des = min(v_des, (2.0 * a * room_up) ** 0.5 if room_up > 0 else 0.0)
         elif v_des < 0:
             v_des = max(v_des, -((2.0 * a * room_down) ** 0.5) if room_down > 0 else 0.0)
+        v_des = self._up_cap(v_des)
         self._ref_vel = self._ramp(self._ref_vel, float(v_des), dt)
         self._ref_pos += self._ref_vel * dt
         return self._track()
@@ -294,6 +426,7 @@ class LiftControl:
         v_des = min(vc, v_stop)
         if err < 0:
             v_des = -v_des
+        v_des = self._up_cap(v_des)
         self._ref_vel = self._ramp(self._ref_vel, v_des, dt)
         step = self._ref_vel * dt
         if (err > 0 and step >= err) or (err < 0 and step <= err) or err == 0:
@@ -365,16 +498,19 @@ class LiftControl:
 
     def _check_motion(self, dt_ms, dcounts, duty):
         p = self.p
-        if self.state == HOMING:
-            return
         strong = abs(duty) >= p["stall_duty"]
-        if strong and dcounts == 0:
-            self._still_ms += dt_ms
-        elif dcounts != 0:
-            self._still_ms = 0
-        if self._still_ms >= p["stall_ms"]:
-            self._latch(F_STALL, FAULT)
-            return
+        if self.state != HOMING:  # homing counts its own stall (_homing)
+            if strong and dcounts == 0:
+                self._still_ms += dt_ms
+            elif dcounts != 0:
+                self._still_ms = 0
+            if self._still_ms >= p["stall_ms"]:
+                if (duty > 0 and not self.travel_verified
+                        and self.travel_um >= self.frontier_um - HOME_TOL_UM):
+                    self._travel_fault()  # an end met in unexplored travel, short of the column
+                else:
+                    self._latch(F_STALL, FAULT)
+                return
         # Counts running against a strong drive: miswired encoder or motor.
         if strong and dcounts != 0 and (dcounts > 0) != (duty > 0):
             self._against_um += abs(dcounts) * self._um_per_count

@@ -37,6 +37,7 @@ MAINT = 0x09  # u32 MAINT_MAGIC: stop, reset into maintenance (REPL, no WDT)
 HELLO_REPLY = 0x81
 ACK = 0x82
 STATUS = 0x83
+REFUSAL = 0x84  # sent just before a BAD_PARAM ACK: which field, which bound, the limit
 
 MAINT_MAGIC = 0x4D41494E  # "MAIN"
 
@@ -53,6 +54,10 @@ ACK_FMT = "<BHBB"
 # uptime_ms, rx_bad_frames, last_seq
 STATUS_FMT = "<BBHiiihIIIHH"
 STATUS_SIZE = 34
+# acked type, acked seq, field index, bound kind (params.BELOW_MIN/ABOVE_MAX/RELATION), limit
+# as float32 (exact for every integer bound: all are below 2**24)
+REFUSAL_FMT = "<BHBBf"
+REFUSAL_SIZE = 9
 
 # Result codes in ACK
 OK = 0
@@ -93,6 +98,7 @@ SIZES = {
     HELLO_REPLY: (HELLO_REPLY_FIXED, MAX_PAYLOAD),
     ACK: (5, 5),
     STATUS: (STATUS_SIZE, STATUS_SIZE),
+    REFUSAL: (REFUSAL_SIZE, REFUSAL_SIZE),
 }
 
 TYPE_NAMES = {
@@ -108,6 +114,7 @@ TYPE_NAMES = {
     HELLO_REPLY: "hello_reply",
     ACK: "ack",
     STATUS: "status",
+    REFUSAL: "refusal",
 }
 
 
@@ -207,6 +214,16 @@ def pack_ack(acked_type, acked_seq, result, detail=0):
 def unpack_ack(payload):
     """Returns (acked_type, acked_seq, result, detail)."""
     return struct.unpack(ACK_FMT, payload)
+
+
+def pack_refusal(acked_type, acked_seq, field, kind, limit):
+    return struct.pack(REFUSAL_FMT, acked_type, acked_seq & 0xFFFF, field & 0xFF, kind & 0xFF,
+                       limit)
+
+
+def unpack_refusal(payload):
+    """Returns (acked_type, acked_seq, field_index, kind, limit)."""
+    return struct.unpack(REFUSAL_FMT, payload)
 
 
 def pack_status(state, flags, faults, travel_um, velocity_um_s, target_um, duty, param_hash,

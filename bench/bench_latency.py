@@ -1,0 +1,378 @@
+"""Command to CAN frame: how long from a client's ``base_velocity`` to the first frame on the base's
+bus carrying that setpoint, over loopback, beside references in the same run.
+
+    python bench/bench_latency.py [--commands N] [--json] [--write-on-arrival]
+
+Chosen: ``yor sim`` in its own process (the eight emulated SPARKs answer the base's verification
+and feed back, as on the robot), and in this process what ``yor supervise --sim`` runs -- the
+:class:`~yor_host.runtime.robot.RobotRuntime` on the simulator's endpoints with every loop, and
+its network interface (``api_for``: the ApiServer on free loopback ports; the base's start-up
+verification skipped, it is not on the path measured) -- with a
+:class:`yor_client.client.RobotClient` on 127.0.0.1. In one process the bus write can be seen the
+instant it happens: the base bus's ``send`` is tapped (the time after the write returned, frame
+id and bytes recorded); a second socketcand client would add the relay's own hop to every number.
+The client's side shares this interpreter (its thread waits in ZeroMQ, GIL released).
+
+Per command, from rest (every drive's setpoint 0): ``t_send`` (before the client encodes), the
+supervisor's accept of the nonzero command (``Supervisor.submit`` returning; tapped), the start of
+the base loop's step that carried it (the loop's step tapped), and ``t_frame``, the first drive
+VELOCITY_SETPOINT frame with a nonzero setpoint. Reported (p50, p99, max in ms):
+
+- ``api_to_frame``: t_send -> t_frame, the whole path: the ZeroMQ hop, decode, the lease checks,
+  the supervisor, the wait for the base's next tick (100 Hz: up to 10 ms), its step, the driver's
+  encode and the bus write;
+- ``api_to_accept``: t_send -> the supervisor's accept (the request's way in);
+- ``tick_wait``: accept -> the step that carried it (waiting for the tick);
+- ``not_waiting``: api_to_frame less tick_wait (what is not the tick's period);
+- ``direct_to_frame``: ``RobotRuntime.submit`` -> frame (no network), the same way;
+- ``reference_zmq_echo``: a DEALER -> ROUTER echo of a request's bytes on 127.0.0.1 (the floor of
+  one ZeroMQ round trip); ``api_round_trip``: the client's request -> its reply.
+
+``--write-on-arrival`` measures a proposed change: a base command accepted from the network is
+stepped at once (``Supervisor.step(now, only="base")`` under the runtime's lock, in the server's
+thread), so its frames go out on arrival instead of on the next tick. A benchmark: nothing
+asserted; the numbers depend on the machine's load (reported).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import zmq
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "bench"))
+
+from yor_client import messages as m  # noqa: E402
+from yor_client.client import RobotClient  # noqa: E402
+from yor_client.errors import ClientError  # noqa: E402
+
+from yor_host.commands import Source  # noqa: E402
+from yor_host.config import load_config  # noqa: E402
+from yor_host.config.loader import with_overrides  # noqa: E402
+from yor_host.core.errors import YorError  # noqa: E402
+from yor_host.hal import spark_frames as sf  # noqa: E402
+from yor_host.kinematics.swerve import ChassisSpeeds  # noqa: E402
+from yor_host.runtime.endpoints import SIM_ENDPOINTS_ENV, read_sim_endpoints  # noqa: E402
+from yor_host.runtime.robot import RobotRuntime  # noqa: E402
+
+SPEED_MPS = 0.02  # small: one tick's acceleration limit away from rest
+
+
+def stats_ms(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"n": 0}
+    v = sorted(values)
+    n = len(v)
+
+    def pct(q: float) -> float:
+        return round(v[min(n - 1, max(0, int(q / 100.0 * n + 0.999999) - 1))] * 1e3, 3)
+
+    return {"n": n, "p50_ms": pct(50), "p99_ms": pct(99), "max_ms": round(v[-1] * 1e3, 3)}
+
+
+class Taps:
+    """What the base's bus wrote (time after the write, id, bytes), the supervisor's accepts of
+    nonzero base commands, and the base loop's step starts."""
+
+    def __init__(self, rt: RobotRuntime) -> None:
+        self.frames: list[tuple[float, int, bytes]] = []
+        self.accepts: list[float] = []
+        self.ticks: list[float] = []
+        self.cond = threading.Condition()
+        bus = rt._buses["base"]
+        send = bus.send
+
+        def tapped_send(msg: Any, timeout: float | None = None) -> Any:
+            r = send(msg, timeout)
+            t = time.monotonic()
+            with self.cond:
+                self.frames.append((t, msg.arbitration_id, bytes(msg.data)))
+                del self.frames[:-2000]
+                self.cond.notify_all()
+            return r
+
+        bus.send = tapped_send  # type: ignore[method-assign]
+        sup = rt.supervisor
+        submit = sup.submit
+
+        def tapped_submit(source: Any, subsystem: str, command: Any, *a: Any, **k: Any) -> Any:
+            r = submit(source, subsystem, command, *a, **k)
+            if subsystem == "base" and isinstance(command, ChassisSpeeds) and command.vx_mps:
+                self.accepts.append(time.monotonic())
+                del self.accepts[:-2000]
+            return r
+
+        sup.submit = tapped_submit  # type: ignore[method-assign]
+        loop = next(lp for lp in rt.loops if lp.name == "base")
+        step = loop._step
+
+        def tapped_step(now: float) -> None:
+            self.ticks.append(time.monotonic())
+            del self.ticks[:-2000]
+            step(now)
+
+        loop._step = tapped_step
+        self.drive_ids = {sf.arbitration_id("VELOCITY_SETPOINT", mc.drive_id): mc.drive_id
+                          for mc in rt.swerve_cfg.modules}
+
+    def drive_setpoints_after(self, t: float) -> list[tuple[float, float]]:
+        """The drives' setpoints written after ``t``, oldest first (scanned from the newest)."""
+        out = []
+        with self.cond:
+            frames = self.frames[-400:]
+        for ft, arb, data in reversed(frames):
+            if ft <= t:
+                break
+            if arb in self.drive_ids:
+                out.append((ft, float(sf.decode("VELOCITY_SETPOINT", data)["SETPOINT"])))
+        out.reverse()
+        return out
+
+    def wait(self, pred: Callable[[], Any], timeout_s: float) -> Any:
+        end = time.monotonic() + timeout_s
+        with self.cond:
+            while True:
+                r = pred()
+                if r or time.monotonic() > end:
+                    return r
+                self.cond.wait(0.005)
+
+
+def one_path(taps: Taps, send: Callable[[float], None], n: int, period_s: float,
+             rng: random.Random, recover: Callable[[], None]) -> dict[str, list[Any]]:
+    """``n`` samples; a command refused (the base faulted: on a loaded machine its feedback can
+    go stale) is counted in ``faults``, the base reset and enabled again (``recover``)."""
+    out: dict[str, list[Any]] = {"to_frame": [], "to_accept": [], "tick_wait": [],
+                                 "not_waiting": [], "missed": [], "faults": []}
+    for _ in range(n):
+        try:
+            if not sample(taps, send, period_s, rng, out):
+                recover()  # the base stopped (a fault while it ran): reset and enable it
+        except (YorError, ClientError) as e:
+            out["faults"].append(str(e)[:160])
+            try:
+                recover()
+            except (YorError, ClientError) as e2:
+                out["faults"].append(f"recovery: {str(e2)[:160]}")
+                time.sleep(0.5)
+    return out
+
+
+def sample(taps: Taps, send: Callable[[float], None], period_s: float, rng: random.Random,
+           out: dict[str, list[Any]]) -> bool:
+    """One command from rest to its first frame; False when a frame did not come (missed)."""
+    send(0.0)
+    t_zero = time.monotonic()
+    # At rest: four zero drive setpoints written after the zero command.
+    if not taps.wait(lambda t=t_zero: sum(1 for _t, v in taps.drive_setpoints_after(t)
+                                          if v == 0.0) >= 8, 1.0):
+        out["missed"].append(1.0)
+        return False
+    time.sleep(rng.uniform(0.0, period_s))  # not in step with the base's tick
+    t0 = time.monotonic()
+    send(SPEED_MPS)
+    first = taps.wait(lambda t=t0: next((ft for ft, v in taps.drive_setpoints_after(t)
+                                         if v != 0.0), None), 1.0)
+    if first is None:
+        out["missed"].append(1.0)
+        return False
+    accept = next((a for a in taps.accepts if a >= t0), None)
+    tick = max((tk for tk in taps.ticks if tk <= first), default=first)
+    out["to_frame"].append(first - t0)
+    if accept is not None:
+        out["to_accept"].append(accept - t0)
+        wait = max(0.0, tick - accept)
+        out["tick_wait"].append(wait)
+        out["not_waiting"].append(first - t0 - wait)
+    return True
+
+
+def zmq_echo(iterations: int, payload: list[bytes]) -> list[float]:
+    ctx = zmq.Context.instance()
+    router = ctx.socket(zmq.ROUTER)
+    port = router.bind_to_random_port("tcp://127.0.0.1")
+    stop = threading.Event()
+
+    def serve() -> None:
+        while not stop.is_set():
+            if router.poll(50):
+                router.send_multipart(router.recv_multipart())
+
+    t = threading.Thread(target=serve, daemon=True)
+    t.start()
+    dealer = ctx.socket(zmq.DEALER)
+    dealer.connect(f"tcp://127.0.0.1:{port}")
+    times = []
+    for i in range(iterations + 100):
+        t0 = time.monotonic()
+        dealer.send_multipart(payload)
+        dealer.recv_multipart()
+        if i >= 100:
+            times.append(time.monotonic() - t0)
+    stop.set()
+    t.join()
+    dealer.close(linger=0)
+    router.close(linger=0)
+    return times
+
+
+def patch_write_on_arrival(rt: RobotRuntime) -> None:
+    """The proposed change, for measurement: a base command that differs from the one before is
+    stepped on arrival (the supervisor's step for the base alone, in the submitter's thread,
+    under the runtime's lock, which every submitter holds), not on the next tick."""
+    sup = rt.supervisor
+    submit = sup.submit
+    last: dict[str, Any] = {}
+
+    def submit_and_step(source: Any, subsystem: str, command: Any, now: float,
+                        *a: Any, **k: Any) -> Any:
+        r = submit(source, subsystem, command, now, *a, **k)
+        if subsystem == "base" and command != last.get("base"):
+            last["base"] = command
+            sup.step(now, only="base")
+        return r
+
+    sup.submit = submit_and_step  # type: ignore[method-assign]
+
+
+def run(n: int, write_on_arrival: bool, seed: int) -> dict[str, Any]:
+    from yor_host.api.runtime_link import api_for
+
+    rng = random.Random(seed)
+    tmp = Path(tempfile.mkdtemp(prefix="yor-bench-lat-"))
+    os.environ[SIM_ENDPOINTS_ENV] = str(tmp / "sim.json")
+    sim = subprocess.Popen([sys.executable, "-m", "yor_host.cli", "sim"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    out: dict[str, Any] = {}
+    try:
+        end = time.monotonic() + 60
+        while not (tmp / "sim.json").exists():
+            if time.monotonic() > end or sim.poll() is not None:
+                raise SystemExit("yor sim did not start")
+            time.sleep(0.1)
+        cfg = with_overrides(load_config(), {"api.request_port": 0, "api.state_port": 0,
+                                             "api.estop_port": 0})
+        # verify_base=False: the base's start-up verification (parameter reads with timeouts)
+        # is not on the measured path, and on a loaded machine it can fail for minutes.
+        rt = RobotRuntime(cfg, endpoints=read_sim_endpoints(), verify_base=False)
+        if write_on_arrival:
+            patch_write_on_arrival(rt)
+        taps = Taps(rt)  # outside the patch: accepts are timed when the submit returns
+        server = api_for(rt, cfg)
+        server.start()
+        rt.start()
+        try:
+            rt.buses_waiting(10.0)
+            end = time.monotonic() + 40
+            while not rt.state()["base"]["verified"]:
+                if time.monotonic() > end:
+                    raise SystemExit("the base was not verified: " +
+                                     rt.state()["base"]["verification_problem"])
+                time.sleep(0.2)
+            end = time.monotonic() + 20
+            while True:  # a fault latched while the simulator started (stale statuses)
+                time.sleep(0.5)
+                try:
+                    rt.reset()
+                    rt.enable("base")
+                    break
+                except YorError as e:
+                    if time.monotonic() > end:
+                        raise SystemExit(f"the base could not be enabled: {e}") from e
+            period = cfg.base.control_period_s
+            out["base_period_ms"] = period * 1e3
+            def recover_direct() -> None:
+                time.sleep(0.2)
+                rt.reset()
+                rt.enable("base")
+
+            direct = one_path(taps, lambda v: rt.submit(Source.TELEOP, "base",
+                                                        ChassisSpeeds(v, 0.0, 0.0)),
+                              n, period, rng, recover_direct)
+            eps = server.endpoints
+            with RobotClient("127.0.0.1", endpoints=dict(eps), timeout_s=2.0) as client:
+                client.acquire("cli", ["base"], timeout_s=2.0)
+                rts: list[float] = []
+
+                def via_api(v: float) -> None:
+                    t0 = time.monotonic()
+                    client.base_velocity(v, 0.0, 0.0)
+                    rts.append(time.monotonic() - t0)
+
+                def recover_api() -> None:
+                    time.sleep(0.2)
+                    client.reset()
+                    client.enable(["base"])
+
+                api = one_path(taps, via_api, n, period, rng, recover_api)
+                sample = m.encode(m.BaseVelocity(seq=1, stamp_s=0.0, lease=client.lease,
+                                                 vx_mps=SPEED_MPS, vy_mps=0.0, omega_radps=0.0))
+                echo = zmq_echo(max(n, 1000), sample)
+                try:
+                    client.base_velocity(0.0, 0.0, 0.0)
+                except ClientError:
+                    pass  # the base faulted meanwhile: it is in its stop anyway
+            out.update({
+                "api_to_frame": stats_ms(api["to_frame"]),
+                "api_to_accept": stats_ms(api["to_accept"]),
+                "tick_wait": stats_ms(api["tick_wait"]),
+                "not_waiting": stats_ms(api["not_waiting"]),
+                "api_round_trip": stats_ms(rts),
+                "direct_to_frame": stats_ms(direct["to_frame"]),
+                "direct_not_waiting": stats_ms(direct["not_waiting"]),
+                "reference_zmq_echo": stats_ms(echo),
+                "missed": {"api": len(api["missed"]), "direct": len(direct["missed"])},
+                "faults": {"api": len(api["faults"]), "direct": len(direct["faults"]),
+                           "first": (api["faults"] + direct["faults"])[:3]},
+                "write_on_arrival": write_on_arrival,
+                "loadavg_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
+            })
+        finally:
+            server.stop()
+            rt.stop()
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        try:
+            sim.wait(15)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("--commands", type=int, default=1000, help="per path (direct, API)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--write-on-arrival", action="store_true",
+                    help="measure the proposed change (a network base command stepped at once)")
+    args = ap.parse_args(argv)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the simulator is stopped too
+    out = run(args.commands, args.write_on_arrival, args.seed)
+    if args.json:
+        print(json.dumps(out, indent=1))
+        return 0
+    print(f"base loop period {out['base_period_ms']:.1f} ms; load {out['loadavg_1min']} on "
+          f"{out['cpus']} cpus; write on arrival: {out['write_on_arrival']}")
+    for k, v in out.items():
+        if isinstance(v, dict) and "n" in v:
+            print(f"{k:<20} " + "  ".join(f"{a} {b}" for a, b in v.items()))
+    print(f"missed: {out['missed']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
