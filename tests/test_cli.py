@@ -107,6 +107,7 @@ def test_swerve_verify_names_a_bad_bus_url() -> None:
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.slow  # ~19 s; the base under the supervisor: tests/safety/test_base_supervised.py
 def test_demo_base_reports_odometry_speed_and_bus_load() -> None:
     r = yor("demo", "base", "--json", timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]

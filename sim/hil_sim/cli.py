@@ -248,7 +248,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from hil_sim.pico import EmulatedPico
     from hil_sim.piper import EmulatedArms
     from hil_sim.socketcand import SocketcandServer
-    from hil_sim.spark import EmulatedBase
+    from hil_sim.spark import EmulatedBase, EmulatedBaseThread
     from hil_sim.swerve_plant import SwervePlant
     from hil_sim.truth import TRUTH_DEVICE, TruthPublisher
     from yor_host.hal.swerve_config import load_swerve_config
@@ -282,8 +282,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
     try:
         with pico, SocketcandServer(buses=served) as server, \
                 EmulatedDynamixelBus(jaw_servos(arms.world, ids)) as grippers:
+            # The base on a thread of its own (its status frames keep their rates when the
+            # arms' 1 kHz physics falls behind real time on a loaded machine); the world
+            # follows its plant's pose.
+            base_runner = EmulatedBaseThread(base).start()
             live = LiveWorld(base, arms, JawCoupling(arms.world, grippers, ids),
-                             PicoTruthFile(lift_truth), publish=truth_pub.publish)
+                             PicoTruthFile(lift_truth), publish=truth_pub.publish,
+                             step_base=False)
             runner = LiveWorldThread(live).start()
             if not args.no_sensors:
                 feed = SensorFeed(live, _sim_client_factory(args), seed=args.seed,
@@ -327,8 +332,9 @@ def cmd_sim(args: argparse.Namespace) -> int:
             try:
                 while not stop["now"]:
                     time.sleep(0.2)
-                    if runner.error is not None or not runner.running:
-                        raise RuntimeError(f"the simulated world stopped: {runner.error!r}")
+                    for r in (runner, base_runner):
+                        if r.error is not None or not r.running:
+                            raise RuntimeError(f"the simulated world stopped: {r.error!r}")
             except KeyboardInterrupt:
                 pass
             finally:
@@ -340,6 +346,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
                           f"sent ({st.refused} refused, {st.stale} too old, {st.timeouts} "
                           f"timeouts), {st.cpu_s:.1f} s CPU", file=sys.stderr, flush=True)
                 runner.stop()
+                base_runner.stop()
     finally:
         truth_pub.close()
         for b in (bb for p in buses.values() for bb in p):

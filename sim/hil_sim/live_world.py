@@ -137,8 +137,13 @@ class LiveWorld:
                  lift: LiftSource | None = None, *,
                  publish: Callable[[Truth], None] | None = None,
                  box_pos: Sequence[float] | None = BOX_POS,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic,
+                 step_base: bool = True) -> None:
         self.base = base
+        # False: the base (its SPARKs and plant) is stepped by a thread of its own
+        # (EmulatedBaseThread, ``yor sim``): its status frames then keep their real-time rates
+        # even when the arms' physics falls behind; this world only reads the plant's pose.
+        self.step_base = step_base
         self.arms = arms
         self.jaws = jaws
         self.lift = lift
@@ -197,6 +202,8 @@ class LiveWorld:
     # -- time ------------------------------------------------------------------------------
     @property
     def time_s(self) -> float:
+        if not self.step_base:
+            return self.arms.time_s
         return min(self.base.time_s, self.arms.time_s)
 
     def step(self, now_s: float) -> None:
@@ -210,7 +217,8 @@ class LiveWorld:
         self._step(now_s)
 
     def _step(self, now_s: float) -> None:
-        self.base.step(now_s)
+        if self.step_base:
+            self.base.step(now_s)
         arms = self.arms
         with arms.lock:
             self._follow_base()

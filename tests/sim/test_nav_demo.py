@@ -42,6 +42,7 @@ def tally() -> TallyResult:
         logging.disable(logging.NOTSET)
 
 
+@pytest.mark.slow  # ~11 s; mapping and docking: tests/nav (mapping, navigator)
 def test_maps_the_room_and_docks_at_home() -> None:
     """A mapping turn 0.25 m behind HOME, then the navigator docks at HOME within the paper's
     tolerances (on the fused pose), through the supervisor and the emulated base."""
@@ -93,6 +94,7 @@ def test_tally_loop_returns_home(tally: TallyResult) -> None:
     assert tally.max_commanded_speed_mps <= tally.speed_cap_mps + 1e-9
 
 
+@pytest.mark.slow  # ~11 s; the unit test: tests/nav/test_navigator.py stale map/pose
 def test_tracking_loss_stops_the_navigator() -> None:
     """SLAM lost for good mid-run: the map stops updating, the navigator stops, no collision."""
     logging.disable(logging.WARNING)
@@ -112,6 +114,7 @@ def test_tally_ten_loops() -> None:
     assert r.max_return_error_mm < 30.0
 
 
+@pytest.mark.slow  # ~6 s; the CLI picture of the mapping run
 def test_yor_map_writes_the_picture(tmp_path: object,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     import json

@@ -45,6 +45,7 @@ def pico(tmp_path: Path):  # type: ignore[no-untyped-def]
         yield p
 
 
+@pytest.mark.slow  # ~8 s; the lift over the pty: test_supervise_sim.py, test_faults.py
 def test_home_and_move_over_the_pty_through_the_supervisor(pico: EmulatedPico) -> None:
     robot = load_config()
     robot = replace(robot, lift=replace(robot.lift, port=pico.port))
