@@ -206,8 +206,11 @@ class RemoteDemo:
                 for name, step in steps:
                     self._step(name, functools.partial(step, c), fatal=False)
                 self.keeper.stop()
-                with contextlib.suppress(Exception):  # a lease that ended: nothing to release
+                # Each on its own: a refused stop (a subsystem latched meanwhile) must not leave
+                # the lease alive, or the killed clients' leases (same source) are refused.
+                with contextlib.suppress(Exception):
                     c.stop()
+                with contextlib.suppress(Exception):  # a lease that ended: nothing to release
                     c.release()
             for name, kstep in kills:
                 self._step(name, kstep, fatal=False)
