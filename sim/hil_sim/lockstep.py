@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 from yor_lift_fw import protocol, ticks
 from yor_lift_fw.app import LiftApp
@@ -28,6 +28,28 @@ if _MP_DIR not in sys.path:
 from lift_plant import LiftPlant  # type: ignore[import-not-found]  # noqa: E402
 
 FIRMWARE_PERIOD_MS = 5  # main.py's control period
+
+
+class Steppable(Protocol):
+    def step(self, now_s: float) -> None: ...
+
+
+class SteppedClock:
+    """A :class:`~yor_host.core.clock.Clock` for driving host code that blocks (the swerve
+    tools, a SPARK client) against an emulator in lock-step: ``sleep(dt)`` advances the time and
+    steps ``target`` to it (``target`` None: time passes, nothing answers)."""
+
+    def __init__(self, target: Steppable | None = None, t_s: float = 0.0) -> None:
+        self.t = t_s
+        self.target = target
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, dt_s: float) -> None:
+        self.t += dt_s
+        if self.target is not None:
+            self.target.step(self.t)
 
 
 class PipeEnd:

@@ -9,6 +9,7 @@ from collections.abc import Iterator
 import can
 import pytest
 
+from hil_sim.lockstep import SteppedClock
 from hil_sim.spark import EmulatedBase
 from hil_sim.swerve_plant import SwervePlant
 from yor_host.hal import spark_frames as sf
@@ -30,22 +31,6 @@ def channel() -> str:
     return f"test_spark_driver_{next(_names)}"
 
 
-class SimClock:
-    """Lock-step clock: sleeping advances the emulated base."""
-
-    def __init__(self, emu: EmulatedBase | None = None) -> None:
-        self.t = 0.0
-        self.emu = emu
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, dt_s: float) -> None:
-        self.t += dt_s
-        if self.emu is not None:
-            self.emu.step(self.t)
-
-
 @pytest.fixture(scope="module")
 def cfg() -> SwerveConfig:
     return load_swerve_config()
@@ -62,12 +47,12 @@ def pair() -> Iterator[tuple[can.BusABC, can.BusABC]]:
 
 
 @pytest.fixture
-def rig(cfg: SwerveConfig) -> Iterator[tuple[SparkBus, EmulatedBase, SimClock]]:
+def rig(cfg: SwerveConfig) -> Iterator[tuple[SparkBus, EmulatedBase, SteppedClock]]:
     name = channel()
     host = can.Bus(interface="virtual", channel=name)
     emu_bus = can.Bus(interface="virtual", channel=name)
     emu = EmulatedBase(emu_bus, SwervePlant(seed=3), cfg)
-    yield SparkBus(host), emu, SimClock(emu)
+    yield SparkBus(host), emu, SteppedClock(emu)
     host.shutdown()
     emu_bus.shutdown()
 
@@ -213,7 +198,7 @@ def test_no_reader_thread_and_a_flood_cannot_hold_service(
 
 
 def test_firmware_version_is_an_rtr_request_with_dlc_8(
-        rig: tuple[SparkBus, EmulatedBase, SimClock]) -> None:
+        rig: tuple[SparkBus, EmulatedBase, SteppedClock]) -> None:
     sparks, _emu, clock = rig
     ctrl = SparkController(sparks, 1, "drive", "FL drive (ID 1)")
     req = sf.request("GET_FIRMWARE_VERSION", 1)
@@ -224,7 +209,7 @@ def test_firmware_version_is_an_rtr_request_with_dlc_8(
 
 
 def test_statuses_arrive_at_their_configured_periods_and_go_stale_when_the_node_stops(
-        rig: tuple[SparkBus, EmulatedBase, SimClock]) -> None:
+        rig: tuple[SparkBus, EmulatedBase, SteppedClock]) -> None:
     sparks, _emu, clock = rig
     drive = SparkController(sparks, 1, "drive")
     azimuth = SparkController(sparks, 5, "azimuth")
@@ -236,7 +221,7 @@ def test_statuses_arrive_at_their_configured_periods_and_go_stale_when_the_node_
     assert drive.status.bus_voltage_v == pytest.approx(12.0, abs=0.1)
     assert azimuth.status.duty_cycle_encoder is not None
     # the emulated base stops (the clock still runs): everything goes stale within 0.1 s
-    clock.emu = None
+    clock.target = None
     client = SparkClient(sparks, clock)
     client.spin(0.05)
     assert not drive.status.is_stale("STATUS_0", clock.now(), 0.1)
@@ -247,7 +232,7 @@ def test_statuses_arrive_at_their_configured_periods_and_go_stale_when_the_node_
 
 
 def test_parameter_write_read_persist_with_result_codes(
-        rig: tuple[SparkBus, EmulatedBase, SimClock]) -> None:
+        rig: tuple[SparkBus, EmulatedBase, SteppedClock]) -> None:
     sparks, emu, clock = rig
     ctrl = SparkController(sparks, 1, "drive", "FL drive (ID 1)")
     client = SparkClient(sparks, clock)
@@ -270,7 +255,7 @@ def test_parameter_write_read_persist_with_result_codes(
 
 
 def test_a_silent_node_times_out_with_a_clear_error(
-        rig: tuple[SparkBus, EmulatedBase, SimClock]) -> None:
+        rig: tuple[SparkBus, EmulatedBase, SteppedClock]) -> None:
     sparks, emu, clock = rig
     emu.controller("RL", "drive").silent = True
     ctrl = SparkController(sparks, 2, "drive", "RL drive (ID 2)")
@@ -282,7 +267,7 @@ def test_a_silent_node_times_out_with_a_clear_error(
 
 
 def test_clear_faults_clears_sticky_faults(
-        rig: tuple[SparkBus, EmulatedBase, SimClock]) -> None:
+        rig: tuple[SparkBus, EmulatedBase, SteppedClock]) -> None:
     sparks, emu, clock = rig
     node = emu.controller("FR", "azimuth")
     node.set_fault("CAN_FAULT", active=False, sticky=True)

@@ -15,6 +15,7 @@ from pathlib import Path
 import can
 import pytest
 
+from hil_sim.lockstep import SteppedClock
 from hil_sim.spark import EmulatedBase, EmulatedBaseThread
 from hil_sim.swerve_plant import SwervePlant
 from yor_host.cli import main
@@ -33,20 +34,7 @@ from yor_host.hal.swerve_config import (
 from yor_host.kinematics.se2 import wrap_angle
 
 _names = itertools.count()
-Rig = tuple[can.BusABC, SwervePlant, "SimClock", SwerveConfig]
-
-
-class SimClock:
-    def __init__(self, emu: EmulatedBase) -> None:
-        self.t = 0.0
-        self.emu = emu
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, dt_s: float) -> None:
-        self.t += dt_s
-        self.emu.step(self.t)
+Rig = tuple[can.BusABC, SwervePlant, SteppedClock, SwerveConfig]
 
 
 @pytest.fixture
@@ -57,7 +45,7 @@ def rig() -> Iterator[Rig]:
     cfg = load_swerve_config()
     plant = SwervePlant(seed=3)
     emu = EmulatedBase(emu_bus, plant, cfg)
-    yield host, plant, SimClock(emu), cfg
+    yield host, plant, SteppedClock(emu), cfg
     host.shutdown()
     emu_bus.shutdown()
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import can
 import pytest
 
+from hil_sim.lockstep import SteppedClock
 from hil_sim.spark import EmulatedBase
 from hil_sim.swerve_plant import SwervePlant
 from yor_host.hal import spark_frames as sf
@@ -21,24 +22,11 @@ from yor_host.hal.swerve_tools import UPDATE_HINT, configure, verify
 _names = itertools.count()
 
 
-class SimClock:
-    def __init__(self, emu: EmulatedBase) -> None:
-        self.t = 0.0
-        self.emu = emu
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, dt_s: float) -> None:
-        self.t += dt_s
-        self.emu.step(self.t)
-
-
 @dataclass
 class Rig:
     bus: can.BusABC
     emu: EmulatedBase
-    clock: SimClock
+    clock: SteppedClock
     cfg: SwerveConfig
 
 
@@ -52,7 +40,7 @@ def make_rig(cfg: SwerveConfig, **emu_kwargs: object) -> Iterator[Rig]:
     host = can.Bus(interface="virtual", channel=name)
     emu_bus = can.Bus(interface="virtual", channel=name)
     emu = EmulatedBase(emu_bus, SwervePlant(seed=11), cfg, **emu_kwargs)  # type: ignore[arg-type]
-    yield Rig(host, emu, SimClock(emu), cfg)
+    yield Rig(host, emu, SteppedClock(emu), cfg)
     host.shutdown()
     emu_bus.shutdown()
 
