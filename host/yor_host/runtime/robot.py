@@ -59,33 +59,7 @@ onto the odometry pose when it arrives and tracked in ``odom`` (a SLAM correctio
 a short relative move). The map frame starts at the odometry origin (the base's pose when the
 runtime started) until SLAM places it.
 
-**state()** — what the state stream publishes; a plain, JSON-ready dict. Keys (stable):
-
-- ``t_s``: the runtime clock's time of the snapshot; ``estop``: ``{"latched", "reason",
-  "inputs"}``.
-- every subsystem ``lift``, ``base``, ``arm_left``, ``arm_right`` (and ``gripper_left``,
-  ``gripper_right`` when wired) has: ``state`` (``disabled`` / ``enabled`` / ``fault`` /
-  ``estopped``), ``latched`` (the latched fault's reason, ``""`` when none), ``device_faults``
-  (device -> faults and notices of its last feedback), ``feedback_age_s`` (the stalest device,
-  ``null`` before any), ``device`` (``{"present": bool, "error": str}``), plus:
-- ``lift``: ``height_m``, ``velocity_mps``, ``homed``, ``lift_state`` (the firmware's), all
-  ``null`` without telemetry.
-- ``base``: ``odometry`` and ``fused_pose`` (``{"x_m", "y_m", "theta_rad"}``; the fused pose is
-  the navigation's estimate, ``null`` without navigation), ``verified``,
-  ``verification_problem``, ``last_output`` (``{"vx_mps", "vy_mps", "omega_radps"}``).
-- ``arm_*``: ``q_rad``, ``qd_radps``, ``current_a`` (measured), ``tau_nm`` (the MIT law's torque
-  at the measured state, ``null`` before a command), ``ee_pose`` (``{"position_m": [x, y, z],
-  "quat_wxyz": [...]}`` relative to the top of the lift; ``null`` until measured), ``enabled``
-  (all motors), ``park_phase``.
-- ``gripper_*``: ``position_rad`` (jaw servo shaft), ``effort_ma`` (its measured current: the
-  grip force), ``goal_position_rad``, ``gripping`` (an object held); ``null`` before a read.
-- ``nav``: ``configured``; when configured ``mode`` (``navigate_to``, ``move_to`` or ``""``),
-  ``phase`` (the navigator's, or a move_to's ``moving`` / ``arrived``), ``goal`` (pose or
-  ``null``), ``frame`` (the goal's: ``map``, or ``odom`` for a move_to in odom or base),
-  ``stop_reason``, ``plans``, ``map_updates``, ``cost_updates``, ``slam_ok``, ``slam_poses``
-  (fused), ``slam_verdicts`` (the fusion's verdict -> count) and ``clouds`` (received).
-- ``loops``: loop name -> ``{"iterations", "overruns", "period_p99_s", "step_p99_s",
-  "errors"}``.
+**state()** — what the state stream publishes: :mod:`yor_host.runtime.state` (the keys).
 """
 
 from __future__ import annotations
@@ -95,7 +69,7 @@ import math
 import sys
 import threading
 from collections import deque
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from types import TracebackType
@@ -114,8 +88,8 @@ from yor_host.kinematics.se2 import SE2
 from yor_host.runtime.devices import ReconnectingBus
 from yor_host.runtime.endpoints import Endpoints
 from yor_host.runtime.loop import FixedRateLoop
+from yor_host.runtime.state import pose_dict
 from yor_host.runtime.wiring import build_wiring
-from yor_host.safety.arm import ArmSubsystem
 from yor_host.safety.supervisor import State, SupervisorError
 
 log = logging.getLogger(__name__)
@@ -161,14 +135,6 @@ class _Device:
     error: str = "not connected yet"
     lost_at_s: float | None = None
     dropped: bool = False  # lost since it was last present: a dropout latch may be cleared
-
-
-def _pose(p: SE2 | None) -> dict[str, float] | None:
-    return None if p is None else {"x_m": p.x, "y_m": p.y, "theta_rad": p.theta}
-
-
-def _floats(v: Iterable[float]) -> list[float | None]:
-    return [float(x) if math.isfinite(x) else None for x in v]
 
 
 class RobotRuntime:
@@ -721,43 +687,15 @@ class RobotRuntime:
 
     # -- state ---------------------------------------------------------------------------------
     def state(self) -> dict[str, Any]:
-        """A snapshot for the state stream; see the module docstring for the keys."""
-        with self.locked() as now:
-            out: dict[str, Any] = {"t_s": now, "estop": {
-                "latched": self.supervisor.estop.latched, "reason": self.supervisor.estop.reason,
-                "inputs": {k: v for k, v in self.supervisor.estop.inputs.items()}}}
-            for name in self.supervisor.subsystems():
-                out[name] = self._common(name, now)
-            w = self.wiring
-            if w.lift is not None and w.lift_driver is not None:
-                tel = w.lift_driver.telemetry
-                out["lift"].update({
-                    "height_m": tel.height_m if tel is not None else None,
-                    "velocity_mps": tel.velocity_mps if tel is not None else None,
-                    "homed": tel.homed if tel is not None else None,
-                    "lift_state": tel.state if tel is not None else None})
-            if w.base is not None:
-                last = w.base.last_output
-                out["base"].update({
-                    "odometry": _pose(self.odometry_pose), "fused_pose": None,
-                    "verified": not w.base.verification_problem,
-                    "verification_problem": w.base.verification_problem,
-                    "last_output": {"vx_mps": last.vx_mps, "vy_mps": last.vy_mps,
-                                    "omega_radps": last.omega_radps}})
-            for side, sub in w.arms.items():
-                out[f"arm_{side}"].update(self._arm_state(side, sub))
-            for side, sub in w.grippers.items():
-                gs = sub.state
-                out[f"gripper_{side}"].update({
-                    "position_rad": gs.position_rad if gs is not None else None,
-                    "effort_ma": gs.current_ma if gs is not None else None,
-                    "goal_position_rad": gs.goal_position_rad if gs is not None else None,
-                    "gripping": gs.gripping if gs is not None else None})
-        out["loops"] = self._loops_summary(now)
-        out["nav"] = self._nav_state()
-        if self.nav_stack is not None and "base" in out:
-            out["base"]["fused_pose"] = _pose(self.nav_stack.pose)
-        return out
+        """A snapshot for the state stream (:func:`yor_host.runtime.state.snapshot`)."""
+        from yor_host.runtime.state import snapshot
+
+        return snapshot(self)
+
+    def device_status(self, name: str) -> tuple[bool, str]:
+        """Whether subsystem ``name``'s device is present, and why not."""
+        d = self._devices[name]
+        return d.present, d.error
 
     def _loops_summary(self, now: float) -> dict[str, dict[str, object]]:
         """The loops' statistics for state(), refreshed every ``LOOP_STATS_EVERY_S`` (each loop's
@@ -771,35 +709,6 @@ class RobotRuntime:
             self._loop_summary_at = now
         return self._loop_summary
 
-    def _common(self, name: str, now: float) -> dict[str, Any]:
-        sup = self.supervisor
-        ages = [a for a in sup.feedback_age_s(name, now).values()]
-        worst = max(ages) if ages else math.inf
-        d = self._devices[name]
-        return {"state": sup.state(name).value, "latched": sup.latched_reason(name),
-                "device_faults": {k: list(v) for k, v in sup.device_faults(name).items()},
-                "feedback_age_s": worst if math.isfinite(worst) else None,
-                "device": {"present": d.present, "error": d.error}}
-
-    def _arm_state(self, side: str, sub: ArmSubsystem) -> dict[str, Any]:
-        st = sub.driver.state
-        q = np.asarray(st.q, dtype=float)
-        qd = np.asarray(st.qd, dtype=float)
-        tau = None
-        mit = getattr(sub, "last_mit", None)
-        if mit is not None and np.all(np.isfinite(q)) and np.all(np.isfinite(qd)):
-            t = (np.asarray(mit.kp) * (np.asarray(mit.q_ref) - q)
-                 + np.asarray(mit.kd) * (np.asarray(mit.qd_ref) - qd) + np.asarray(mit.tau_ff))
-            tau = _floats(t)
-        ee = None
-        model = self.wiring.arm_model
-        if model is not None and np.all(np.isfinite(q)):
-            pos, quat = model.ee_pose(side, q, sub.lift_travel_m())  # type: ignore[arg-type]
-            ee = {"position_m": _floats(pos), "quat_wxyz": _floats(quat)}
-        return {"q_rad": _floats(st.q), "qd_radps": _floats(st.qd),
-                "current_a": _floats(st.current), "tau_nm": tau, "ee_pose": ee,
-                "enabled": st.all_enabled, "park_phase": sub.park_phase}
-
     def _nav_state(self) -> dict[str, Any]:
         stack = self.nav_stack
         if stack is None:
@@ -809,7 +718,7 @@ class RobotRuntime:
             goal = status.goal
             out: dict[str, Any] = {
                 "configured": True, "mode": self._nav_mode, "phase": status.phase.value,
-                "goal": None if goal is None else {**(_pose(goal.pose) or {}),
+                "goal": None if goal is None else {**(pose_dict(goal.pose) or {}),
                                                    "dock": goal.dock, "name": goal.name},
                 "frame": "map", "stop_reason": status.stop_reason or self._nav_note,
                 "plans": status.plans,
@@ -820,7 +729,7 @@ class RobotRuntime:
             move = self._move
             if move is not None:
                 out.update({"phase": self._move_phase, "frame": self._move_frame,
-                            "goal": {**(_pose(move.target) or {}), "dock": False, "name": ""},
+                            "goal": {**(pose_dict(move.target) or {}), "dock": False, "name": ""},
                             "stop_reason": self._move_reason})
             return out
 

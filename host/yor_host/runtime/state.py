@@ -1,0 +1,125 @@
+"""What the state stream publishes: :func:`snapshot` of a
+:class:`~yor_host.runtime.robot.RobotRuntime` (``RobotRuntime.state()``), a plain, JSON-ready
+dict. Keys (stable):
+
+- ``t_s``: the runtime clock's time of the snapshot; ``estop``: ``{"latched", "reason",
+  "inputs"}``.
+- every subsystem ``lift``, ``base``, ``arm_left``, ``arm_right`` (and ``gripper_left``,
+  ``gripper_right`` when wired) has: ``state`` (``disabled`` / ``enabled`` / ``fault`` /
+  ``estopped``), ``latched`` (the latched fault's reason, ``""`` when none), ``device_faults``
+  (device -> faults and notices of its last feedback), ``feedback_age_s`` (the stalest device,
+  ``null`` before any), ``device`` (``{"present": bool, "error": str}``), plus:
+- ``lift``: ``height_m``, ``velocity_mps``, ``homed``, ``lift_state`` (the firmware's), all
+  ``null`` without telemetry.
+- ``base``: ``odometry`` and ``fused_pose`` (``{"x_m", "y_m", "theta_rad"}``; the fused pose is
+  the navigation's estimate, ``null`` without navigation), ``verified``,
+  ``verification_problem``, ``last_output`` (``{"vx_mps", "vy_mps", "omega_radps"}``).
+- ``arm_*``: ``q_rad``, ``qd_radps``, ``current_a`` (measured), ``tau_nm`` (the MIT law's torque
+  at the measured state, ``null`` before a command), ``ee_pose`` (``{"position_m": [x, y, z],
+  "quat_wxyz": [...]}`` relative to the top of the lift; ``null`` until measured), ``enabled``
+  (all motors), ``park_phase``.
+- ``gripper_*``: ``position_rad`` (jaw servo shaft), ``effort_ma`` (its measured current: the
+  grip force), ``goal_position_rad``, ``gripping`` (an object held); ``null`` before a read.
+- ``nav``: ``configured``; when configured ``mode`` (``navigate_to``, ``move_to`` or ``""``),
+  ``phase`` (the navigator's, or a move_to's ``moving`` / ``arrived``), ``goal`` (pose or
+  ``null``), ``frame`` (the goal's: ``map``, or ``odom`` for a move_to in odom or base),
+  ``stop_reason``, ``plans``, ``map_updates``, ``cost_updates``, ``slam_ok``, ``slam_poses``
+  (fused), ``slam_verdicts`` (the fusion's verdict -> count) and ``clouds`` (received).
+- ``loops``: loop name -> ``{"iterations", "overruns", "period_p99_s", "step_p99_s",
+  "errors"}``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from yor_host.kinematics.se2 import SE2
+from yor_host.safety.arm import ArmSubsystem
+
+if TYPE_CHECKING:
+    from yor_host.runtime.robot import RobotRuntime
+
+__all__ = ["pose_dict", "snapshot"]
+
+
+def pose_dict(p: SE2 | None) -> dict[str, float] | None:
+    return None if p is None else {"x_m": p.x, "y_m": p.y, "theta_rad": p.theta}
+
+
+def _floats(v: Iterable[float]) -> list[float | None]:
+    return [float(x) if math.isfinite(x) else None for x in v]
+
+
+def snapshot(rt: RobotRuntime) -> dict[str, Any]:
+    """The state stream's snapshot of ``rt`` (the keys: the module docstring). Taken with the
+    runtime's lock held; the loops' statistics and the navigation's status outside it."""
+    with rt.locked() as now:
+        out: dict[str, Any] = {"t_s": now, "estop": {
+            "latched": rt.supervisor.estop.latched, "reason": rt.supervisor.estop.reason,
+            "inputs": {k: v for k, v in rt.supervisor.estop.inputs.items()}}}
+        for name in rt.supervisor.subsystems():
+            out[name] = _common(rt, name, now)
+        w = rt.wiring
+        if w.lift is not None and w.lift_driver is not None:
+            tel = w.lift_driver.telemetry
+            out["lift"].update({
+                "height_m": tel.height_m if tel is not None else None,
+                "velocity_mps": tel.velocity_mps if tel is not None else None,
+                "homed": tel.homed if tel is not None else None,
+                "lift_state": tel.state if tel is not None else None})
+        if w.base is not None:
+            last = w.base.last_output
+            out["base"].update({
+                "odometry": pose_dict(rt.odometry_pose), "fused_pose": None,
+                "verified": not w.base.verification_problem,
+                "verification_problem": w.base.verification_problem,
+                "last_output": {"vx_mps": last.vx_mps, "vy_mps": last.vy_mps,
+                                "omega_radps": last.omega_radps}})
+        for side, sub in w.arms.items():
+            out[f"arm_{side}"].update(_arm_state(rt, side, sub))
+        for side, sub in w.grippers.items():
+            gs = sub.state
+            out[f"gripper_{side}"].update({
+                "position_rad": gs.position_rad if gs is not None else None,
+                "effort_ma": gs.current_ma if gs is not None else None,
+                "goal_position_rad": gs.goal_position_rad if gs is not None else None,
+                "gripping": gs.gripping if gs is not None else None})
+    out["loops"] = rt._loops_summary(now)
+    out["nav"] = rt._nav_state()
+    if rt.nav_stack is not None and "base" in out:
+        out["base"]["fused_pose"] = pose_dict(rt.nav_stack.pose)
+    return out
+
+
+def _common(rt: RobotRuntime, name: str, now: float) -> dict[str, Any]:
+    sup = rt.supervisor
+    ages = [a for a in sup.feedback_age_s(name, now).values()]
+    worst = max(ages) if ages else math.inf
+    present, error = rt.device_status(name)
+    return {"state": sup.state(name).value, "latched": sup.latched_reason(name),
+            "device_faults": {k: list(v) for k, v in sup.device_faults(name).items()},
+            "feedback_age_s": worst if math.isfinite(worst) else None,
+            "device": {"present": present, "error": error}}
+
+def _arm_state(rt: RobotRuntime, side: str, sub: ArmSubsystem) -> dict[str, Any]:
+    st = sub.driver.state
+    q = np.asarray(st.q, dtype=float)
+    qd = np.asarray(st.qd, dtype=float)
+    tau = None
+    mit = getattr(sub, "last_mit", None)
+    if mit is not None and np.all(np.isfinite(q)) and np.all(np.isfinite(qd)):
+        t = (np.asarray(mit.kp) * (np.asarray(mit.q_ref) - q)
+             + np.asarray(mit.kd) * (np.asarray(mit.qd_ref) - qd) + np.asarray(mit.tau_ff))
+        tau = _floats(t)
+    ee = None
+    model = rt.wiring.arm_model
+    if model is not None and np.all(np.isfinite(q)):
+        pos, quat = model.ee_pose(side, q, sub.lift_travel_m())  # type: ignore[arg-type]
+        ee = {"position_m": _floats(pos), "quat_wxyz": _floats(quat)}
+    return {"q_rad": _floats(st.q), "qd_radps": _floats(st.qd),
+            "current_a": _floats(st.current), "tau_nm": tau, "ee_pose": ee,
+            "enabled": st.all_enabled, "park_phase": sub.park_phase}
