@@ -262,6 +262,30 @@ def test_controller_hold_latches_the_pose_and_resumes_without_lurch():
     np.testing.assert_array_equal(cmd.qd_ref, ctl.traj.state()[1])
 
 
+def test_a_steady_hold_is_the_same_command_every_period_until_the_lift_moves():
+    # Gravity at the held pose, not at each noisy measurement: the driver can leave an unchanged
+    # MIT command unrepeated (a PiPER executes its newest command); a lift move recomputes it.
+    calls = []
+    ctl, gravity, _ = _controller()
+
+    def counted(q: np.ndarray, lift_travel_m: float) -> np.ndarray:
+        calls.append(lift_travel_m)
+        return gravity(q, lift_travel_m) + np.array([0, 0, 0, 0, 0, lift_travel_m])
+
+    ctl.gravity = counted
+    q0 = np.array([0.0, 0.3, -0.5, 0.0, 0.0, 0.0])
+    rng = np.random.default_rng(0)
+    first = ctl.hold(0.0, q0, np.zeros(6), 0.1)
+    for i in range(1, 50):
+        noisy = q0 + rng.normal(0.0, 1e-3, 6)
+        assert ctl.hold(i * DT, noisy, np.zeros(6), 0.1) is first
+    assert calls == [0.1]
+    np.testing.assert_allclose(first.gravity, gravity(q0, 0.1) + np.array([0, 0, 0, 0, 0, 0.1]))
+    moved = ctl.hold(50 * DT, q0, np.zeros(6), 0.2)
+    assert calls == [0.1, 0.2] and moved.gravity[5] == pytest.approx(0.2)
+    np.testing.assert_array_equal(moved.q_des, q0)  # still the pose latched at the start
+
+
 def test_controller_rejects_time_going_backwards_and_nan_measurements():
     ctl, _, _ = _controller()
     ctl.hold(1.0, np.zeros(6), np.zeros(6))

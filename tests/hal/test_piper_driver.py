@@ -226,6 +226,47 @@ def test_send_and_receive_failures_counted_not_raised() -> None:
     assert d.service(0.0) == 0 and d.stats.rx_errors == 1
 
 
+HOLD = ([0.1, 0.2, -0.3, 0.4, -0.5, 0.6], [0.0] * 6, [30.0] * 6, [1.0] * 6,
+        [0.0, 2.0, 1.0, 0.0, 0.0, 0.0])
+
+
+def test_an_unchanged_mit_command_is_repeated_only_at_the_refresh_period() -> None:
+    r = Rig()
+    try:
+        r.drv = PiperDriver(r.host_bus, "left", LIMITS, mit_refresh_s=0.1)
+        r.drv.send_mit(1.0, *HOLD)
+        assert len(r.sent()) == 6
+        for k in range(1, 20):  # 5 ms periods, the same command: nothing new on the bus
+            r.drv.send_mit(1.0 + 0.005 * k, *HOLD)
+        assert r.sent() == [] and r.drv.stats.mit_repeats_skipped == 19
+        r.drv.send_mit(1.1, *HOLD)  # the refresh: the six frames again, byte for byte
+        again = r.sent()
+        assert [m.arbitration_id for m in again] == list(range(0x15A, 0x160))
+        changed = (HOLD[0], HOLD[1], HOLD[2], HOLD[3], [0.0, 2.1, 1.0, 0, 0, 0])
+        r.drv.send_mit(1.105, *changed)  # any change goes out at once
+        assert len(r.sent()) == 6
+        r.drv.set_mode_mit(1.11)  # a mode frame may clear the arm's MIT command: resend
+        r.sent()
+        r.drv.send_mit(1.115, *changed)
+        assert len(r.sent()) == 6
+        assert r.drv.stats.tx_frames == 6 * 4 + 1
+    finally:
+        r.close()
+
+
+def test_a_failed_mit_send_is_sent_again_next_period() -> None:
+    d = PiperDriver(_FailingBus(), "left", LIMITS, mit_refresh_s=0.1)
+    d.send_mit(0.0, *HOLD)
+    d.send_mit(0.005, *HOLD)
+    assert d.stats.tx_errors == 12 and d.stats.mit_repeats_skipped == 0
+
+
+@pytest.mark.parametrize("bad", [-0.01, 0.6, math.nan, math.inf])
+def test_a_bad_mit_refresh_is_refused_naming_it(bad: float) -> None:
+    with pytest.raises(PiperError, match=r"mit_refresh_s = .* must be within 0\.\.0\.5 s"):
+        PiperDriver(_FailingBus(), "left", LIMITS, mit_refresh_s=bad)
+
+
 @settings(max_examples=200, deadline=None)
 @given(mdeg=st.lists(st.integers(-(2**31), 2**31 - 1), min_size=6, max_size=6),
        raw=st.lists(st.tuples(st.integers(-32768, 32767), st.integers(-32768, 32767),

@@ -37,6 +37,11 @@ def arm_limits(arms: ArmsConfig) -> JointLimits:
         a_max=(arms.joint_accel_max_radps2,) * n, j_max=(arms.joint_jerk_max_radps3,) * n))
 
 
+# An unchanged MIT command (a steady hold) is sent again this often, not every 5 ms period: the
+# PiPER executes its newest command until another arrives, so the repeats only cover a lost frame.
+MIT_REFRESH_S = 0.1
+
+
 @dataclass
 class ArmsHost:
     drivers: dict[str, PiperDriver]
@@ -63,7 +68,8 @@ def build_arm_parts(arms: ArmsConfig, model: YorModel, buses: Mapping[str, can.B
     lim = arm_limits(arms) if limits is None else limits
     gains = StiffnessGains(np.array(arms.kp), np.array(arms.kd))
     lim_pairs = list(zip(lim.q_min, lim.q_max, strict=True))
-    drivers = {side: PiperDriver(buses[side], f"{side} arm", lim_pairs)
+    drivers = {side: PiperDriver(buses[side], f"{side} arm", lim_pairs,
+                                 mit_refresh_s=MIT_REFRESH_S)
                for side in SIDES if side in buses}
     subs: dict[str, ArmSubsystem] = {}
     for side in drivers:

@@ -43,6 +43,7 @@ from yor_host.hal.canbus import BusCounters, drain, send_counted
 from yor_host.hal.piper_frames import PiperFrameError
 
 MAX_FRAMES_PER_SERVICE: Final[int] = 10_000  # a flooding bus cannot hold service() forever
+MIT_REFRESH_MAX_S: Final[float] = 0.5  # an unchanged MIT command is re-sent at least this often
 N: Final[int] = pf.N_JOINTS
 
 # Frame groups whose age is tracked, by name -> IDs.
@@ -111,6 +112,7 @@ class PiperStats(BusCounters):
     extended IDs, error frames)."""
 
     bad_frames: int = 0  # a PiPER feedback ID with the wrong length
+    mit_repeats_skipped: int = 0  # MIT commands equal to the last one sent, within the refresh
 
 
 @dataclass
@@ -217,7 +219,10 @@ class PiperDriver:
     """One PiPER on its own CAN bus. ``name`` labels messages ("left", "right")."""
 
     def __init__(self, bus: can.BusABC, name: str, joint_limits: Sequence[tuple[float, float]],
-                 tx_timeout_s: float = 0.002) -> None:
+                 tx_timeout_s: float = 0.002, mit_refresh_s: float = 0.0) -> None:
+        if not (math.isfinite(mit_refresh_s) and 0.0 <= mit_refresh_s <= MIT_REFRESH_MAX_S):
+            raise PiperError(f"PiPER {name}: mit_refresh_s = {mit_refresh_s!r} must be within "
+                             f"0..{MIT_REFRESH_MAX_S} s")
         self.bus = bus
         self.name = name
         self.joint_limits = _check_limits(name, joint_limits)
@@ -227,6 +232,13 @@ class PiperDriver:
         self.now_s = -math.inf  # the newest service() time
         self.last_command_s: dict[str, float] = {}  # command name -> host time sent
         self.last_clamps: list[Change] = []  # clamps of the newest send_mit / send_joint_targets
+        # A PiPER keeps executing its newest MIT command, so six frames byte for byte equal to the
+        # last six sent are sent again only once ``mit_refresh_s`` has passed (0: every time):
+        # a steady hold costs the bus 60 frames/s instead of 1200. Any other frame sent (a mode,
+        # an enable: the arm may clear its MIT command) or a failed send forgets the last six.
+        self.mit_refresh_s = mit_refresh_s
+        self._mit_last: tuple[bytes, ...] | None = None
+        self._mit_last_s = -math.inf
 
     # -- receiving ----------------------------------------------------------------------------
 
@@ -283,6 +295,7 @@ class PiperDriver:
                             f"{self.name}: ")
 
     def _sent(self, what: str, now: float, frames: Sequence[pf.Encoded]) -> bool:
+        self._mit_last = None  # the arm may drop its MIT command: the next one goes out
         ok = all([self._send(f) for f in frames])  # send every frame even if one fails
         self.last_command_s[what] = now
         return ok
@@ -337,19 +350,26 @@ class PiperDriver:
             arg = _MIT_FIELD_TO_ARG.get(exc.field or "", exc.field)
             raise PiperError(f"PiPER {self.name}: joint {exc.joint} {arg} = {exc.value!r} "
                              "refused (not a finite number); no MIT frame sent") from exc
+        self.last_command_s["mit"] = now
+        self.last_clamps = clamps
+        frames = tuple(data)
+        if frames == self._mit_last and now - self._mit_last_s < self.mit_refresh_s:
+            self.stats.mit_repeats_skipped += 1  # the arm executes exactly these already
+            return clamps
         bus_send, timeout, message = self.bus.send, self.tx_timeout_s, can.Message
         stats = self.stats
-        for arb_id, d in zip(pf.ID_MIT_CTRL, data, strict=True):  # every frame, even after a
-            try:                                                   # failed one
+        failed = False
+        for arb_id, d in zip(pf.ID_MIT_CTRL, frames, strict=True):  # every frame, even after
+            try:                                                     # a failed one
                 bus_send(message(arbitration_id=arb_id, data=d, is_extended_id=False,
                                  dlc=pf.DLC), timeout=timeout)
             except (can.CanError, OSError, ValueError) as exc:
                 stats.tx_errors += 1
                 stats.last_error = f"{self.name}: send {arb_id:#05x} failed: {exc}"
+                failed = True
             else:
                 stats.tx_frames += 1
-        self.last_command_s["mit"] = now
-        self.last_clamps = clamps
+        self._mit_last, self._mit_last_s = (None, -math.inf) if failed else (frames, now)
         return clamps
 
     def send_mit_command(self, now: float, cmd: pf.MitCommand) -> list[Change]:
