@@ -1,7 +1,7 @@
 """Command to CAN frame: how long from a client's ``base_velocity`` to the first frame on the base's
 bus carrying that setpoint, over loopback, beside references in the same run.
 
-    python bench/bench_latency.py [--commands N] [--json] [--write-on-arrival]
+    python bench/bench_latency.py [--commands N] [--json] [--tick-only]
 
 Chosen: ``yor sim`` in its own process (the eight emulated SPARKs answer the base's verification
 and feed back, as on the robot), and in this process what ``yor supervise --sim`` runs -- the
@@ -28,10 +28,12 @@ VELOCITY_SETPOINT frame with a nonzero setpoint. Reported (p50, p99, max in ms):
 - ``reference_zmq_echo``: a DEALER -> ROUTER echo of a request's bytes on 127.0.0.1 (the floor of
   one ZeroMQ round trip); ``api_round_trip``: the client's request -> its reply.
 
-``--write-on-arrival`` measures a proposed change: a base command accepted from the network is
-stepped at once (``Supervisor.step(now, only="base")`` under the runtime's lock, in the server's
-thread), so its frames go out on arrival instead of on the next tick. A benchmark: nothing
-asserted; the numbers depend on the machine's load (reported).
+A base command from the network is stepped on arrival (``api.runtime_link.STEP_ON_ARRIVAL``:
+the supervisor's step for the base alone, in the server's thread, under the runtime's lock), so
+``tick_wait`` is ~0 on the API path; ``direct_to_frame`` (``RobotRuntime.submit``, which waits for
+the tick) is the reference in the same run. ``--tick-only`` turns stepping on arrival off (the
+network's commands wait for the base's tick too). A benchmark: nothing asserted; the numbers
+depend on the machine's load (reported).
 """
 
 from __future__ import annotations
@@ -229,26 +231,7 @@ def zmq_echo(iterations: int, payload: list[bytes]) -> list[float]:
     return times
 
 
-def patch_write_on_arrival(rt: RobotRuntime) -> None:
-    """The proposed change, for measurement: a base command that differs from the one before is
-    stepped on arrival (the supervisor's step for the base alone, in the submitter's thread,
-    under the runtime's lock, which every submitter holds), not on the next tick."""
-    sup = rt.supervisor
-    submit = sup.submit
-    last: dict[str, Any] = {}
-
-    def submit_and_step(source: Any, subsystem: str, command: Any, now: float,
-                        *a: Any, **k: Any) -> Any:
-        r = submit(source, subsystem, command, now, *a, **k)
-        if subsystem == "base" and command != last.get("base"):
-            last["base"] = command
-            sup.step(now, only="base")
-        return r
-
-    sup.submit = submit_and_step  # type: ignore[method-assign]
-
-
-def run(n: int, write_on_arrival: bool, seed: int) -> dict[str, Any]:
+def run(n: int, tick_only: bool, seed: int) -> dict[str, Any]:
     from yor_host.api.runtime_link import api_for
 
     rng = random.Random(seed)
@@ -268,10 +251,10 @@ def run(n: int, write_on_arrival: bool, seed: int) -> dict[str, Any]:
         # verify_base=False: the base's start-up verification (parameter reads with timeouts)
         # is not on the measured path, and on a loaded machine it can fail for minutes.
         rt = RobotRuntime(cfg, endpoints=read_sim_endpoints(), verify_base=False)
-        if write_on_arrival:
-            patch_write_on_arrival(rt)
-        taps = Taps(rt)  # outside the patch: accepts are timed when the submit returns
+        taps = Taps(rt)  # accepts are timed when the supervisor's submit returns
         server = api_for(rt, cfg)
+        if tick_only:
+            server.link.step_on_arrival = frozenset()
         server.start()
         rt.start()
         try:
@@ -337,7 +320,7 @@ def run(n: int, write_on_arrival: bool, seed: int) -> dict[str, Any]:
                 "missed": {"api": len(api["missed"]), "direct": len(direct["missed"])},
                 "faults": {"api": len(api["faults"]), "direct": len(direct["faults"]),
                            "first": (api["faults"] + direct["faults"])[:3]},
-                "write_on_arrival": write_on_arrival,
+                "step_on_arrival": sorted(server.link.step_on_arrival),
                 "loadavg_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
             })
         finally:
@@ -357,16 +340,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--commands", type=int, default=1000, help="per path (direct, API)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--write-on-arrival", action="store_true",
-                    help="measure the proposed change (a network base command stepped at once)")
+    ap.add_argument("--tick-only", action="store_true",
+                    help="network commands wait for the base's tick (no stepping on arrival)")
     args = ap.parse_args(argv)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the simulator is stopped too
-    out = run(args.commands, args.write_on_arrival, args.seed)
+    out = run(args.commands, args.tick_only, args.seed)
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
     print(f"base loop period {out['base_period_ms']:.1f} ms; load {out['loadavg_1min']} on "
-          f"{out['cpus']} cpus; write on arrival: {out['write_on_arrival']}")
+          f"{out['cpus']} cpus; stepped on arrival: {out['step_on_arrival']}")
     for k, v in out.items():
         if isinstance(v, dict) and "n" in v:
             print(f"{k:<20} " + "  ".join(f"{a} {b}" for a, b in v.items()))

@@ -335,6 +335,33 @@ def test_decode_then_encode_is_identity_in_range(name: str, data: st.DataObject)
     assert sf.encode(name, 1 if frame.addressed else None, **values) == payload
 
 
+def _same(a: object, b: object) -> bool:
+    if isinstance(a, float) and isinstance(b, float):
+        return struct.pack("<d", a) == struct.pack("<d", b)  # NaN, -0.0: bit for bit
+    return type(a) is type(b) and a == b
+
+
+@given(st.sampled_from(ALL_FRAMES), st.data())
+def test_the_decode_plan_gives_exactly_the_signal_by_signal_values(name: str,
+                                                                   data: st.DataObject) -> None:
+    # Every frame, any payload (NaN floats, sign bits, reserved bits set): the fast path and
+    # the reference (SignalDef.from_raw per signal) agree value for value and type for type.
+    frame = sf.frame(name)
+    payload = data.draw(st.binary(min_size=frame.length, max_size=frame.length))
+    fast, generic = sf.FRAMES.decode(name, payload), sf.FRAMES.decode_generic(name, payload)
+    assert list(fast) == list(generic)
+    assert all(_same(fast[k], generic[k]) for k in generic), [
+        (k, fast[k], generic[k]) for k in generic if not _same(fast[k], generic[k])]
+
+
+def test_every_frame_of_the_spec_has_a_decode_plan_over_every_signal() -> None:
+    for name in ALL_FRAMES:
+        frame = sf.frame(name)
+        ones = b"\xff" * frame.length
+        fast, generic = sf.FRAMES.decode(name, ones), sf.FRAMES.decode_generic(name, ones)
+        assert all(_same(fast[k], generic[k]) for k in generic), name
+
+
 # -- parameters -----------------------------------------------------------------------------------
 
 

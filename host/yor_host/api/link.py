@@ -102,7 +102,8 @@ class SupervisorLink:
                  stiffness: Callable[[str, Any, Any, float], None] | None = None,
                  lock_timeout_s: float = 0.05, sensors: Sensors | None = None,
                  sensor_sources: Sequence[str] = DEFAULT_SENSOR_SOURCES,
-                 sensor_age_max_s: float = 1.0) -> None:
+                 sensor_age_max_s: float = 1.0,
+                 step_on_arrival: Sequence[str] = ()) -> None:
         self.supervisor = supervisor
         self.clock = clock
         self.state_fn = state_fn
@@ -122,6 +123,11 @@ class SupervisorLink:
         self.sensors = sensors
         self.sensor_sources = tuple(sensor_sources)
         self.sensor_age_max_s = sensor_age_max_s
+        # Subsystems whose accepted command, when it differs from the source's previous one, is
+        # stepped at once (the supervisor's step for that subsystem alone, under the lock), so its
+        # frames leave on arrival instead of at the subsystem loop's next tick (up to a period).
+        self.step_on_arrival = frozenset(step_on_arrival)
+        self._last_command: dict[tuple[str, str], Any] = {}
         self._seq = 0
 
     # -- helpers -------------------------------------------------------------------------------
@@ -159,6 +165,11 @@ class SupervisorLink:
         with self._locked():
             now = self.clock.now()
             self.supervisor.submit(source, subsystem, command, now)
+            if subsystem in self.step_on_arrival:
+                key = (source_name, subsystem)
+                if self._last_command.get(key) != command:
+                    self._last_command[key] = command
+                    self.supervisor.step(now, only=subsystem)
 
     def navigate(self, source_name: str, kind: str, x_m: float, y_m: float, yaw_rad: float,
                  frame: str = "map") -> None:

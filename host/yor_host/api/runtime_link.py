@@ -120,11 +120,18 @@ class RuntimeNavigation:
         self.runtime.feed_cloud(points_camera, base_t_camera, stamp_s)
 
 
+# A base command from the network is stepped on arrival: its setpoint frames leave within the
+# request's handling, not up to a base period (10 ms) later (bench/bench_latency.py: command to
+# frame p50 ~7.8 ms -> ~1.5 ms on this machine).
+STEP_ON_ARRIVAL: tuple[str, ...] = ("base",)
+
+
 class RuntimeLink(SupervisorLink):
     """:class:`SupervisorLink` over a :class:`RobotRuntime`: arms are brought up on enable."""
 
     def __init__(self, runtime: RobotRuntime, **kw: Any) -> None:
         nav = RuntimeNavigation(runtime)
+        kw.setdefault("step_on_arrival", STEP_ON_ARRIVAL)
         super().__init__(runtime.supervisor, runtime.clock,
                          lambda: measured_of(runtime, lock_timeout_s=self.lock_timeout_s),
                          runtime.lock, navigation=nav, sensors=nav, **kw)
@@ -155,8 +162,9 @@ def _pose2(p: Mapping[str, float] | None) -> Pose2 | None:
 def _finite(values: Sequence[float | None] | None) -> np.ndarray | None:
     if values is None or any(v is None for v in values):
         return None
-    a = np.asarray(values, dtype=np.float64)
-    return a if np.all(np.isfinite(a)) else None
+    if not math.isfinite(sum(values)):  # type: ignore[arg-type]  # NaN/inf: not finite
+        return None
+    return np.asarray(values, dtype=np.float64)
 
 
 def _measured_twist(runtime: RobotRuntime, timeout_s: float) -> tuple[float, float, float] | None:
@@ -232,7 +240,8 @@ def _nav(n: Mapping[str, Any] | None) -> NavStatus:
         message = message or "no path to the goal on the current map (retried on every update)"
     return NavStatus(status=NAV_STATUS.get(phase, phase), goal=pose, message=message,
                      mode=str(n.get("mode") or ""), frame=str(n.get("frame") or "map"),
-                     slam_poses=int(n.get("slam_poses") or 0), clouds=int(n.get("clouds") or 0))
+                     slam_poses=int(n.get("slam_poses") or 0), clouds=int(n.get("clouds") or 0),
+                     mapper=str(n.get("mapper") or ""))
 
 
 def link_for(runtime: RobotRuntime, cfg: RobotConfig) -> RuntimeLink:

@@ -32,6 +32,7 @@ dict. Keys (stable):
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
@@ -105,21 +106,38 @@ def _common(rt: RobotRuntime, name: str, now: float) -> dict[str, Any]:
             "feedback_age_s": worst if math.isfinite(worst) else None,
             "device": {"present": present, "error": error}}
 
+# The end effector's pose by side, for the joint angles and lift travel it was computed at: in a
+# hold the measured angles repeat (0.001 rad feedback), so the 100 Hz stream rarely needs the FK.
+_EE_CACHE: weakref.WeakKeyDictionary[Any, dict[str, tuple[tuple[float, ...], Any]]] = (
+    weakref.WeakKeyDictionary())
+
+
 def _arm_state(rt: RobotRuntime, side: str, sub: ArmSubsystem) -> dict[str, Any]:
     st = sub.driver.state
-    q = np.asarray(st.q, dtype=float)
-    qd = np.asarray(st.qd, dtype=float)
+    q, qd = list(st.q), list(st.qd)
+    q_ok = math.isfinite(sum(q))  # a NaN/inf anywhere makes the sum non-finite
     tau = None
     mit = getattr(sub, "last_mit", None)
-    if mit is not None and np.all(np.isfinite(q)) and np.all(np.isfinite(qd)):
-        t = (np.asarray(mit.kp) * (np.asarray(mit.q_ref) - q)
-             + np.asarray(mit.kd) * (np.asarray(mit.qd_ref) - qd) + np.asarray(mit.tau_ff))
-        tau = _floats(t)
+    if mit is not None and q_ok and math.isfinite(sum(qd)):
+        kp, qr, kd, qdr, ff = (np.asarray(v, dtype=float).tolist() for v in (
+            mit.kp, mit.q_ref, mit.kd, mit.qd_ref, mit.tau_ff))
+        tau = _floats(kp[j] * (qr[j] - q[j]) + kd[j] * (qdr[j] - qd[j]) + ff[j]
+                      for j in range(len(q)))
     ee = None
     model = rt.wiring.arm_model
-    if model is not None and np.all(np.isfinite(q)):
-        pos, quat = model.ee_pose(side, q, sub.lift_travel_m())  # type: ignore[arg-type]
-        ee = {"position_m": _floats(pos), "quat_wxyz": _floats(quat)}
-    return {"q_rad": _floats(st.q), "qd_radps": _floats(st.qd),
+    if model is not None and q_ok:
+        travel = float(sub.lift_travel_m())
+        key = (*q, travel)
+        cache = _EE_CACHE.setdefault(rt, {})
+        hit = cache.get(side)
+        if hit is not None and hit[0] == key:
+            ee = hit[1]
+        else:
+            pos, quat = model.ee_pose(side, np.asarray(q, dtype=float),  # type: ignore[arg-type]
+                                      travel)
+            ee = {"position_m": _floats(pos.tolist()), "quat_wxyz": _floats(quat.tolist())}
+            cache[side] = (key, ee)
+        ee = {k: list(v) for k, v in ee.items()}  # the caller may change its copy
+    return {"q_rad": _floats(q), "qd_radps": _floats(qd),
             "current_a": _floats(st.current), "tau_nm": tau, "ee_pose": ee,
             "enabled": st.all_enabled, "park_phase": sub.park_phase}
