@@ -40,6 +40,7 @@ from yor_host.core.errors import CommandError, RefusedError, UnreachableError
 from yor_host.hal.piper import GROUPS, PiperDriver
 from yor_host.hal.piper_frames import MitCommand
 from yor_host.safety import park as pk
+from yor_host.safety.limits import command_number
 from yor_host.safety.supervisor import State, Supervisor, SupervisorError
 
 MOVING_RADPS = 0.05
@@ -138,8 +139,7 @@ class ArmSubsystem:
             if len(command.q) != lim.n:
                 raise CommandError(self.name, "q", command.q, f"must have {lim.n} joints")
             for i, v in enumerate(command.q):
-                if not math.isfinite(v):
-                    raise CommandError(self.name, f"q[{i}] (joint {i + 1})", v, "must be finite")
+                command_number(self.name, f"q[{i}] (joint {i + 1})", v)
                 lo, hi = lim.q_min[i], lim.q_max[i]
                 if not lo <= v <= hi:
                     raise CommandError(self.name, f"q[{i}] (joint {i + 1})", v,
@@ -150,8 +150,7 @@ class ArmSubsystem:
                 raise CommandError(self.name, "target", (command.pos, command.quat),
                                    "pos must be (3,) m and quat (4,) wxyz")
             for nm, v in [*(("pos", x) for x in command.pos), *(("quat", x) for x in command.quat)]:
-                if not math.isfinite(v):
-                    raise CommandError(self.name, nm, v, "must be finite")
+                command_number(self.name, nm, v)
             try:
                 res = self.controller.solve_task_target(command.pos, command.quat)
             except UnreachableError as e:

@@ -25,6 +25,7 @@ from yor_host.safety.limits import (
     Cap,
     cap_abs,
     cap_translation,
+    command_number,
     limit_rate,
     limit_rate_2d,
     most_restrictive,
@@ -103,9 +104,7 @@ class BaseSubsystem:
         if not isinstance(command, ChassisSpeeds):
             raise CommandError(self.name, "command", command, "not a ChassisSpeeds")
         for field in ("vx_mps", "vy_mps", "omega_radps"):
-            v = getattr(command, field)
-            if not math.isfinite(v):
-                raise CommandError(self.name, field, v, "must be finite")
+            command_number(self.name, field, getattr(command, field))
 
     def translation_cap(self, source: Source) -> Cap:
         """The most restrictive translation cap for this source at the lift's current height."""

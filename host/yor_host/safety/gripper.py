@@ -66,6 +66,7 @@ from yor_host.hal.gripper import (
     GripperState,
     GripperTimeoutError,
 )
+from yor_host.safety.limits import command_number
 
 TICK_WRAP_MS = 32768  # Realtime Tick counts 0..32767 ms
 POLL_PERIOD_S = 0.02  # 50 Hz: five reads within the shipped 100 ms Bus Watchdog
@@ -134,10 +135,7 @@ class GripperSubsystem:
             raise CommandError(self.name, "kind", command.kind, "one of position, hold")
         lim = self.limits
         for nm, v in (("position_rad", command.position_rad), ("current_ma", command.current_ma)):
-            if not isinstance(v, (int, float)) or isinstance(v, bool):
-                raise CommandError(self.name, nm, v, "must be a number")
-            if not math.isfinite(v):
-                raise CommandError(self.name, nm, v, "must be finite")
+            command_number(self.name, nm, v)
         if not lim.closed_rad <= command.position_rad <= lim.open_rad:
             raise CommandError(self.name, "position_rad", command.position_rad,
                                f"outside the jaw's travel [{lim.closed_rad:.3f}, "

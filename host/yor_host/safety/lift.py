@@ -19,7 +19,7 @@ from yor_host.config import LiftConfig, ceilings
 from yor_host.core.changes import Change
 from yor_host.core.errors import CommandError
 from yor_host.hal.lift import LiftDriver, LiftError, result_text
-from yor_host.safety.limits import cap_abs, limit_rate
+from yor_host.safety.limits import cap_abs, command_number, limit_rate
 
 STOP_RESEND_S = 0.0  # while stopping, STOP is re-sent every step until telemetry confirms it
 MOTION_STATES = ("homing", "moving", "velocity")
@@ -65,8 +65,7 @@ class LiftSubsystem:
             raise CommandError(self.name, "kind", command.kind,
                                "one of velocity, move, home, stop")
         for field, v in (("velocity_mps", command.v_mps), ("height_m", command.height_m)):
-            if not math.isfinite(v):
-                raise CommandError(self.name, field, v, "must be finite")
+            command_number(self.name, field, v)
         c = self.cfg
         h = command.height_m
         if command.kind == "move" and not c.operating_height_min_m <= h <= c.operating_height_max_m:

@@ -12,12 +12,13 @@ limits the arms plan with are :class:`yor_host.config.arms.JointLimits`.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Final
 
 from yor_host.core.changes import Change
-from yor_host.core.errors import RefusedError
+from yor_host.core.errors import CommandError, RefusedError
 
 # -- errors ----------------------------------------------------------------------------------------
 
@@ -43,6 +44,19 @@ def require_finite(fields: Mapping[str, float]) -> None:
     for name, value in fields.items():
         if not math.isfinite(value):
             raise NonFiniteError(name, value)
+
+
+def command_number(subsystem: str, field: str, value: object) -> float:
+    """A command field as a finite float, or CommandError naming the field: a bool, a string,
+    None or any other type is refused like NaN/inf (never a TypeError that would leave the
+    source's previous command running)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise CommandError(subsystem, field, value,
+                           f"must be a number (got {type(value).__name__})")
+    v = float(value)
+    if not math.isfinite(v):
+        raise CommandError(subsystem, field, value, "must be finite")
+    return v
 
 
 def _require_limit(name: str, value: float, *, positive: bool = False) -> None:

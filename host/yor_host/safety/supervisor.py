@@ -256,8 +256,17 @@ class Supervisor:
         if stamp_s is not None and math.isfinite(stamp_s):
             s.command_latency_s = now_s - stamp_s
         try:
-            s.sub.check(command)
+            try:
+                s.sub.check(command)
+            except CommandError:
+                raise
+            except (TypeError, ValueError, AttributeError, OverflowError, KeyError,
+                    IndexError) as exc:  # malformed beyond what the check names: refused too
+                raise CommandError(subsystem, "command", command,
+                                   f"malformed ({type(exc).__name__}: {exc})") from exc
         except CommandError:
+            # The refusal replaces the source's slot with the stop: its previous command does
+            # not run on until its timeout.
             s.slots[source] = _Slot(s.sub.stop_command(), now_s)
             self._event(now_s, subsystem, f"refused a command from {source.name.lower()}")
             raise
