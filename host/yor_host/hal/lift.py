@@ -210,6 +210,7 @@ class LiftDriver:
         self.expected_params = firmware_params(cfg)
         self.expected_hash = fwparams.param_hash(self.expected_params)
         self.telemetry: LiftTelemetry | None = None
+        self.now_s = -math.inf  # the newest service() time
         self.firmware_version = ""
         self.implementation = ""
         self.boot_id: int | None = None
@@ -248,6 +249,7 @@ class LiftDriver:
     # -- link ----------------------------------------------------------------------------------
     def service(self, now_s: float) -> None:
         """Read, parse, handshake, keep alive, reconnect. Call every control period."""
+        self.now_s = now_s
         if self._transport is None:
             if now_s < self._next_open_s:
                 return

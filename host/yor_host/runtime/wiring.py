@@ -118,11 +118,20 @@ class OffLockIO:
                 self._samples.extend(samples)
 
 
-def lift_height_of(driver: LiftDriver | None) -> Callable[[], float | None]:
-    """The lift's measured shoulder height (None until homed): the base's height-dependent cap."""
+def lift_height_of(driver: LiftDriver | None, clock: Callable[[], float] | None = None
+                   ) -> Callable[[], float | None]:
+    """The lift's measured shoulder height for the base's height-dependent cap: None (the cap
+    then counts the lift at its top: the lowest cap) until homed and whenever the telemetry is
+    older than ``lift.telemetry_timeout_s`` by ``clock`` (default: the driver's newest service
+    time), so a silent lift never leaves the base on the cap of a low height."""
     def height() -> float | None:
-        tel = driver.telemetry if driver is not None else None
-        return tel.height_m if tel is not None and tel.homed else None
+        if driver is None:
+            return None
+        tel = driver.telemetry
+        if tel is None or not tel.homed:
+            return None
+        now = clock() if clock is not None else driver.now_s
+        return None if driver.is_stale(now) else tel.height_m
     return height
 
 
@@ -188,12 +197,14 @@ def build_wiring(cfg: RobotConfig, *, lift_driver: LiftDriver | None = None,
                  lift_travel_m: Callable[[], float] | None = None,
                  gripper_port: str | None = None,
                  gripper_clock: Callable[[], float] | None = None,
-                 grippers_off_lock: bool = False) -> RobotWiring:
+                 grippers_off_lock: bool = False,
+                 clock: Callable[[], float] | None = None) -> RobotWiring:
     """The robot's subsystems over the given drivers / buses (absent ones are left out) and ONE
     supervisor over all of them. ``lift_height_m`` / ``lift_travel_m`` default to the lift
-    driver's measurement (the base's cap and the arms' collision checks follow the lift)."""
+    driver's measurement (the base's cap and the arms' collision checks follow the lift), its age
+    judged by ``clock`` (the runtime's; default the lift driver's newest service time)."""
     lift = lift_subsystem(cfg, lift_driver) if lift_driver is not None else None
-    height = lift_height_m or lift_height_of(lift_driver)
+    height = lift_height_m or lift_height_of(lift_driver, clock)
     travel = lift_travel_m or lift_travel_of(cfg, lift_driver)
     base = (BaseSubsystem(cfg.base, base_driver, height, (cfg.lift.shoulder_height_min_m,
                                                           cfg.lift.shoulder_height_max_m))
