@@ -38,6 +38,9 @@ def cmd_swerve(args: argparse.Namespace) -> int:
             return _calibrate(args, bus, url, swerve_cfg)
         if args.action == "verify":
             report = swerve_tools.verify(bus, swerve_cfg, timeout_s=args.timeout)
+        elif not args.yes:
+            return _configure_preview(args, swerve_tools.verify(bus, swerve_cfg,
+                                                                 timeout_s=args.timeout), url)
         else:
             report = swerve_tools.configure(bus, swerve_cfg, persist=not args.no_persist,
                                             clear_faults=args.clear_faults)
@@ -47,6 +50,31 @@ def cmd_swerve(args: argparse.Namespace) -> int:
     obj["bus"] = url
     emit(args, obj, "\n".join(report.lines()))
     return EXIT_OK if report.ok else EXIT_FAIL
+
+
+def _configure_preview(args: argparse.Namespace, report: object, url: str) -> int:
+    """``yor swerve configure`` without ``--yes``: what a configure would change, read with
+    verify (nothing written); exit 0 only when nothing would."""
+    from yor_host.hal.swerve_tools import VerifyReport
+
+    assert isinstance(report, VerifyReport)
+    changes = [{"controller": c.label, **w} for c in report.controllers
+               for w in c.parameters_wrong]
+    listed = tuple(f"{ch['controller']}: parameter {ch['param_id']} (" for ch in changes)
+    other = [p for p in report.problems if not p.startswith(listed)]
+    persist = "write and persist" if not args.no_persist else "write (not persist)"
+    lines = [f"{ch['controller']}: parameter {ch['param_id']} ({ch['name']}, {ch['key']}) "
+             f"{ch['actual']} -> {ch['expected']}" for ch in changes]
+    lines += [f"also: {p}" for p in other]
+    if changes or other:
+        lines.append(f"nothing written: {len(changes)} parameter(s) on "
+                     f"{len({c['controller'] for c in changes})} controller(s) differ from the "
+                     f"configuration; run again with --yes to {persist} every parameter")
+    else:
+        lines.append("nothing to change: every controller already matches the configuration")
+    emit(args, {"action": "configure", "dry_run": True, "bus": url, "ok": not changes and
+                not other, "changes": changes, "other_problems": other}, "\n".join(lines))
+    return EXIT_OK if not changes and not other else EXIT_FAIL
 
 
 def _calibrate(args: argparse.Namespace, bus: object, url: str, swerve_cfg: object) -> int:
@@ -95,6 +123,9 @@ def register(sub: Subparsers) -> None:
                                                   "goes (default: the configuration directory)")
     sw.add_argument("--listen", type=float, default=0.5, metavar="S",
                     help="calibrate: how long to read the absolute encoders (default 0.5 s)")
+    sw.add_argument("--yes", action="store_true",
+                    help="configure: write (and persist) for real; without it configure only "
+                         "shows what would change")
     sw.add_argument("--no-persist", action="store_true", help="configure without persisting")
     sw.add_argument("--clear-faults", action="store_true",
                     help="configure: clear the controllers' sticky faults too")
