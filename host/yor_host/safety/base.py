@@ -32,6 +32,10 @@ from yor_host.safety.limits import (
 )
 
 BASE_STOP = ChassisSpeeds()
+# The SPARKs disable themselves (BRAKE idle mode) when the Secondary Heartbeat stops for about this
+# long. Feedback staler than this means the bus was cut both ways long enough: the stop then sends
+# only the disable (see BaseSubsystem.send_stop).
+HEARTBEAT_TIMEOUT_S = 0.1
 # The shoulder height range the translation cap shrinks over (the paper's column).
 LIFT_RANGE_M = (ceilings.LIFT_SHOULDER_HEIGHT_MIN_M, ceilings.LIFT_SHOULDER_HEIGHT_MAX_M)
 
@@ -91,6 +95,7 @@ class BaseSubsystem:
         self._lift_height = lift_height_m
         self._lift_range = lift_range_m
         self._last = ChassisSpeeds()
+        self._arrival: dict[str, float] = {}  # device -> newest feedback arrival (host clock)
         # Set from `yor swerve verify` at start-up: the base refuses to enable until its eight
         # controllers answered as configured (wrong IDs are a known cause of wild motion).
         self.verification_problem = "controllers not verified yet (yor swerve verify)"
@@ -149,6 +154,14 @@ class BaseSubsystem:
         c = self.cfg
         dt = c.control_period_s if dt_s is None else dt_s
         last = self._last
+        if hard and self._feedback_lost(now_s):
+            # No feedback for longer than the controllers' heartbeat timeout (a bus-off, a cut
+            # cable): they have disabled and braked on their own. A ramp sent now would re-enable
+            # them with its heartbeat the moment the bus recovers and drive them along it, so
+            # only the disable goes out; the ramp is over (enable again after a reset).
+            self._last = BASE_STOP
+            self.driver.send_disable(now_s)
+            return BASE_STOP
         (vx, vy), _ = limit_rate_2d(last.vx_mps, last.vy_mps, 0.0, 0.0, c.decel_max_mps2, dt)
         w, _ = limit_rate("omega_radps", last.omega_radps, 0.0, c.yaw_decel_max_radps2, dt)
         self._last = ChassisSpeeds(vx, vy, w)
@@ -166,7 +179,16 @@ class BaseSubsystem:
         return self.verification_problem
 
     def poll_feedback(self, now_s: float) -> Sequence[Feedback]:
-        return self.driver.poll_feedback(now_s)
+        samples = self.driver.poll_feedback(now_s)
+        for fb in samples:
+            if fb.arrival_s > self._arrival.get(fb.device, -math.inf):
+                self._arrival[fb.device] = fb.arrival_s
+        return samples
+
+    def _feedback_lost(self, now_s: float) -> bool:
+        """Some controller silent for longer than the heartbeat timeout (never heard of: no)."""
+        return any(now_s - self._arrival.get(d, now_s) > HEARTBEAT_TIMEOUT_S
+                   for d in self.devices)
 
     def clear_faults(self, now_s: float) -> None:
         self.driver.clear_faults(now_s)
