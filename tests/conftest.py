@@ -5,6 +5,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import settings
 
 REPO = Path(__file__).resolve().parent.parent
@@ -19,6 +20,9 @@ os.environ.setdefault("YOR_CONFIG_DIR", tempfile.mkdtemp(prefix="yor-test-config
 # run) is neither seen nor disturbed by the suite.
 os.environ["XDG_RUNTIME_DIR"] = tempfile.mkdtemp(prefix="yor-test-run-")
 os.environ.pop("YOR_SIM_ENDPOINTS", None)
+# The state directory keeps `yor supervise`'s e-stop latch across restarts: a fresh one per test
+# (below), so a test that ends latched never starts another test's runtime latched.
+os.environ["YOR_STATE_DIR"] = tempfile.mkdtemp(prefix="yor-test-state-")
 
 settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
 settings.register_profile("dev", deadline=None)
@@ -28,3 +32,9 @@ try:
     import yor_host  # noqa: F401  (installed, e.g. pip install -e .)
 except ImportError:  # plain source checkout
     sys.path.insert(0, str(REPO / "host"))
+
+
+@pytest.fixture(autouse=True)
+def _private_state_dir(tmp_path_factory: pytest.TempPathFactory,
+                       monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("YOR_STATE_DIR", str(tmp_path_factory.mktemp("state")))

@@ -57,11 +57,18 @@ def run_supervise(cfg: RobotConfig, lock_path: str | Path | None = None,
                   say: Callable[[str], None] = lambda s: None,
                   endpoints: Endpoints | None = None,
                   on_start: Callable[[RobotRuntime], None] | None = None,
-                  serve_api: bool = True) -> SuperviseResult:
+                  serve_api: bool = True,
+                  estop_file: str | Path | None = None) -> SuperviseResult:
     """Run the runtime until a signal (or ``max_run_s``), serving the network interface
-    (unless ``serve_api`` is False). ``on_start``: called with the running runtime."""
+    (unless ``serve_api`` is False). ``on_start``: called with the running runtime.
+    ``estop_file``: where the e-stop latch is kept across restarts (default: the state
+    directory's ``estop_latch.json``)."""
+    from yor_host.runtime.estop_store import default_estop_file
+
     with SingleInstanceLock(lock_path), ShutdownSignals() as sig:
-        rt = RobotRuntime(cfg, endpoints=endpoints, say=say, nav=NavSetup.from_config(cfg))
+        rt = RobotRuntime(cfg, endpoints=endpoints, say=say, nav=NavSetup.from_config(cfg),
+                          estop_file=estop_file if estop_file is not None
+                          else default_estop_file())
         try:
             return _run(rt, cfg, sig, status_every_s, max_run_s, say, on_start, serve_api)
         finally:

@@ -318,7 +318,7 @@ def run_trial(cfg: RobotConfig, fault: FaultSpec | SupervisorFault, seed: int) -
         trial.resumed_without_reset = abs(run.sim.plant.position_m - x0) > 0.002
         if sup.state("lift") is not State.ENABLED:
             run.spin(0.3)  # let telemetry settle after the fault (a re-handshake)
-            sup.reset(run.sim.now())
+            sup.reset(run.sim.now(), Source.TELEOP)
             run.spin(0.3)
             s.enable()
         tel = s.driver.telemetry
@@ -436,7 +436,7 @@ def run_soak(cfg: RobotConfig, sim_s: float = 3600.0, seed: int = 0,
             # The operator's recovery: reset and enable when stopped and the fault has cleared.
             if active is None and sup.state("lift") is not State.ENABLED and rng.random() < 0.02:
                 try:
-                    sup.reset(now)
+                    sup.reset(now, Source.TELEOP)
                     res.resets += 1
                     sup.enable("lift", now)
                 except SupervisorError:

@@ -393,7 +393,7 @@ def run_arm_trial(cfg: RobotConfig, fault: ArmFault, seed: int) -> ArmTrial:
             if trial.restarted_host:
                 sim.spin(RESTART_SETTLE_S)
             if sup.state(SUBSYSTEM) is not State.DISABLED:
-                sup.reset(sim.t)
+                sup.reset(sim.t, Source.TELEOP)
                 sim.spin(2 * sim.period)
             sup.enable(SUBSYSTEM, sim.t)
         sim.command = {SIDE: ArmCommand.joint(TARGET_B)}

@@ -584,7 +584,7 @@ def run_base_trial(cfg: RobotConfig, fault: BaseFault, seed: int) -> BaseTrial:
         sup = sim.sup
         if sup.state("base") is not State.ENABLED:
             if sup.state("base") is not State.DISABLED:
-                sup.reset(sim.t)
+                sup.reset(sim.t, Source.TELEOP)
                 sim.spin(2 * sim.period)
             sup.enable("base", sim.t)
         x1, y1 = sim.position()

@@ -28,6 +28,7 @@ def robot() -> Iterator[LiftRobot]:
 @pytest.fixture()
 def ready(robot: LiftRobot) -> LiftRobot:
     """The robot reset (no e-stop, lift disabled) and every lease gone."""
+    time.sleep(0.15)  # one reset is one press: not within reset_release_s of the last one
     with RobotClient(**robot.client_kwargs()) as c:
         c.reset("cli")
     robot.server.leases.clear()

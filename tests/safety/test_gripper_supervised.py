@@ -271,7 +271,7 @@ def test_silent_feedback_latches_fault_and_the_other_gripper_runs_on(rig: Rig) -
     rig.run(0.3)
     assert not left.silent  # found again by a probe
     assert rig.sup.state(LEFT) is State.FAULT  # never resumes by itself
-    rig.sup.reset(rig.now)
+    rig.sup.reset(rig.now, Source.TELEOP)
     rig.sup.enable(LEFT, rig.now)
 
 
@@ -302,7 +302,7 @@ def test_a_fired_bus_watchdog_latches_and_a_reset_clears_it(rig: Rig) -> None:
     rig.run(0.1)
     assert rig.sup.state(RIGHT) is State.FAULT
     assert "bus_watchdog_expired" in rig.sup.latched_reason(RIGHT)
-    rig.sup.reset(rig.now)
+    rig.sup.reset(rig.now, Source.TELEOP)
     rig.run(0.1)
     assert not rig.subs[RIGHT].state.bus_watchdog_expired  # type: ignore[union-attr]
     assert servo.register(g.ADDR_BUS_WATCHDOG) == 5  # set again

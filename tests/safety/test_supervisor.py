@@ -109,7 +109,7 @@ def test_stale_feedback_latches_and_never_resumes_by_itself() -> None:
         rig.sup.submit(Source.TELEOP, "lift", LiftCommand.velocity(0.01), rig.now)
         rig.tick()
     assert rig.sup.state("lift") is State.FAULT  # ... but nothing resumes without a reset
-    rig.sup.reset(rig.now)
+    rig.sup.reset(rig.now, Source.TELEOP)
     assert rig.sup.state("lift") is State.DISABLED
     rig.sup.enable("lift", rig.now)
     assert rig.sup.state("lift") is State.ENABLED
@@ -124,13 +124,13 @@ def test_estop_latches_until_release_and_reset() -> None:
         rig.tick()
     assert rig.sup.state("lift") is State.ESTOPPED and rig.sup.estop.latched
     with pytest.raises(SupervisorError, match="still pressed"):
-        rig.sup.reset(rig.now)
+        rig.sup.reset(rig.now, Source.TELEOP)
     with pytest.raises(SupervisorError, match="e-stop latched"):
         rig.sup.enable("lift", rig.now)
     rig.sim.estop = False
     rig.run(0.2)
     assert rig.sup.state("lift") is State.ESTOPPED  # released is not reset
-    rig.sup.reset(rig.now)
+    rig.sup.reset(rig.now, Source.TELEOP)
     rig.run(0.3)  # the firmware's own latch is cleared by the supervisor's reset
     rig.sup.enable("lift", rig.now)
     for _ in range(10):
@@ -152,7 +152,7 @@ def test_software_estop_stops_everything() -> None:
         rig.tick()
     assert all(f.kind == "stop" for f in rig.sent[n:])
     assert rig.sim.duty == 0
-    rig.sup.reset(rig.now)
+    rig.sup.reset(rig.now, Source.TELEOP)
     assert rig.sup.state("lift") is State.DISABLED
 
 
@@ -214,7 +214,7 @@ def test_transitions_are_logged_with_reasons() -> None:
     rig = make_rig()
     rig.sup.enable("lift", rig.now)
     rig.sup.request_estop("test", rig.now)
-    rig.sup.reset(rig.now)
+    rig.sup.reset(rig.now, Source.TELEOP)
     trail = [(t.old, t.new, t.reason) for t in rig.sup.transitions]
     assert trail == [(State.DISABLED, State.ENABLED, "enabled by request"),
                      (State.ENABLED, State.ESTOPPED, "software e-stop: test"),
@@ -245,11 +245,34 @@ def test_a_refused_reset_changes_nothing() -> None:
     rig.sim.sleep(0.3)  # the host stalls: feedback goes stale
     rig.sup.request_estop("test", rig.now)
     with pytest.raises(SupervisorError, match="stale"):
-        rig.sup.reset(rig.now)
+        rig.sup.reset(rig.now, Source.TELEOP)
     assert rig.sup.estop.latched
     with pytest.raises(SupervisorError, match="e-stop latched"):
         rig.sup.enable("lift", rig.now)
-    rig.tick()
-    rig.sup.reset(rig.now)
+    rig.run(rig.sup.config.reset_release_s)  # fresh feedback; the press released
+    rig.sup.reset(rig.now, Source.TELEOP)
     rig.sup.enable("lift", rig.now)
     assert rig.sup.state("lift") is State.ENABLED
+
+
+def test_reset_only_by_an_operator_and_only_on_a_rising_edge() -> None:
+    rig = make_rig()
+    rig.sup.enable("lift", rig.now)
+    rig.sup.request_estop("test", rig.now)
+    for source in (Source.NAVIGATION, Source.POLICY):
+        with pytest.raises(SupervisorError, match=f"only an operator.*not {source.name.lower()}"):
+            rig.sup.reset(rig.now, source)
+        assert rig.sup.estop.latched
+    rig.sup.reset(rig.now, Source.TELEOP)  # the first press acts
+    assert not rig.sup.estop.latched
+    # A held press (a stream of requests) acts once: a new latch is not cleared by it.
+    rig.sup.enable("lift", rig.now)
+    rig.sup.request_estop("again", rig.now)
+    for _ in range(30):  # 0.6 s of requests every 20 ms (50 Hz): all one held press
+        rig.tick()
+        with pytest.raises(SupervisorError, match="held press acts once"):
+            rig.sup.reset(rig.now, Source.TELEOP)
+        assert rig.sup.estop.latched
+    rig.run(rig.sup.config.reset_release_s)  # released ...
+    rig.sup.reset(rig.now, Source.TELEOP)  # ... and pressed again
+    assert not rig.sup.estop.latched

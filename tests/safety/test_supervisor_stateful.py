@@ -106,7 +106,7 @@ class SupervisorMachine(RuleBasedStateMachine):
     @rule()
     def reset(self) -> None:
         try:
-            self.rig.sup.reset(self.rig.now)
+            self.rig.sup.reset(self.rig.now, Source.TELEOP)
             cleared = True
         except SupervisorError:
             cleared = False

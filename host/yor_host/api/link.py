@@ -256,9 +256,10 @@ class SupervisorLink:
 
     def reset(self, source_name: str) -> None:
         """Clear the e-stop latch and latched faults: only for an operator source."""
+        source = self.source(source_name)
         self._operator(source_name, "reset")
         with self._locked():
-            self.supervisor.reset(self.clock.now())
+            self.supervisor.reset(self.clock.now(), source)
 
     def enable(self, source_name: str, subsystems: Sequence[str] = ()) -> None:
         """Enable subsystems (all when empty): only for an operator source."""

@@ -59,7 +59,7 @@ def status_text(o: dict[str, Any]) -> str:
 
 
 def cmd_lift(args: argparse.Namespace) -> int:
-    from yor_host.commands import LiftCommand
+    from yor_host.commands import LiftCommand, Source
     from yor_host.core.clock import RealClock
     from yor_host.hal.lift import LiftDriver
     from yor_host.runtime.lock import refuse_while_supervised
@@ -82,7 +82,7 @@ def cmd_lift(args: argparse.Namespace) -> int:
         if action == "stop":
             session.spin(0.2)  # disabled: the supervisor sends the lift's stop
         elif action == "clear":
-            session.supervisor.reset(session.clock.now())
+            session.supervisor.reset(session.clock.now(), Source.TELEOP)  # the operator's CLI
             session.spin(0.3)
         elif action == "home":
             say("homing (the lift drives down to its bottom end)")

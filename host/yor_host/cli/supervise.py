@@ -22,7 +22,7 @@ def cmd_supervise(args: argparse.Namespace) -> int:
     # Another instance holding the lock is a YorError: main reports it.
     result = run_supervise(robot, lock_path=args.lock, status_every_s=args.status_every,
                            max_run_s=args.max_run, say=say, endpoints=endpoints,
-                           serve_api=not args.no_api)
+                           serve_api=not args.no_api, estop_file=args.estop_file)
     for name, st in result.loops.items():
         say(f"loop {name}: {st['iterations']} iterations, {st['overruns']} overruns, period "
             f"p99 {(st['period_p99_s'] or 0) * 1000:.2f} ms, max "
@@ -43,6 +43,10 @@ def register(sub: Subparsers) -> None:
                     help="status line period on stderr (default 5 s)")
     sv.add_argument("--no-api", action="store_true",
                     help="do not serve the network interface ([api] in robot.toml)")
+    sv.add_argument("--estop-file", metavar="PATH",
+                    help="where the e-stop latch is kept across restarts (default: "
+                         "$YOR_STATE_DIR, $XDG_STATE_HOME/yor or ~/.local/state/yor, "
+                         "estop_latch.json)")
     sv.add_argument("--max-run", type=float, default=None, metavar="S",
                     help="exit after S seconds (tests)")
     sv.set_defaults(func=cmd_supervise, json=False)

@@ -9,6 +9,8 @@ Two places, one rule:
 - **The robot's configuration directory** — ``$YOR_CONFIG_DIR``, else ``$XDG_CONFIG_HOME/yor``,
   else ``~/.config/yor``. A file placed there by name (``robot.toml``, ``base.toml``) overrides the
   shipped copy; calibration tools write there, never into site-packages.
+- **The robot's state directory** (:func:`state_dir`) — what must survive a restart of the
+  runtime: the e-stop latch.
 
 :func:`config_file` applies the order: an explicit environment variable naming a file (e.g.
 ``$YOR_CONFIG``), then the configuration directory, then the package data.
@@ -24,6 +26,7 @@ from typing import Final
 from yor_host.core.errors import ResourceNotFoundError
 
 CONFIG_DIR_ENV: Final[str] = "YOR_CONFIG_DIR"
+STATE_DIR_ENV: Final[str] = "YOR_STATE_DIR"
 
 
 def package_path(package: str, relpath: str) -> Path:
@@ -48,6 +51,17 @@ def config_dir() -> Path:
         return Path(explicit)
     xdg = os.environ.get("XDG_CONFIG_HOME")
     base = Path(xdg) if xdg else Path.home() / ".config"
+    return base / "yor"
+
+
+def state_dir() -> Path:
+    """Where the robot keeps state across restarts (the e-stop latch): ``$YOR_STATE_DIR``, else
+    ``$XDG_STATE_HOME/yor``, else ``~/.local/state/yor`` (it need not exist)."""
+    explicit = os.environ.get(STATE_DIR_ENV)
+    if explicit:
+        return Path(explicit)
+    xdg = os.environ.get("XDG_STATE_HOME")
+    base = Path(xdg) if xdg else Path.home() / ".local" / "state"
     return base / "yor"
 
 

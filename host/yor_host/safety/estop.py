@@ -8,7 +8,8 @@ latch once, after the inputs were seen released.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 
 @dataclass
@@ -17,6 +18,9 @@ class EStopLatch:
     reason: str = ""
     since_s: float = -math.inf
     _inputs: dict[str, bool] | None = None
+    # Called with (latched, reason) whenever the latch trips or is cleared (the runtime persists
+    # it, so a restart comes up latched); an exception in it never stops the latch.
+    on_change: Callable[[bool, str], None] | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         self._inputs = {}
@@ -43,6 +47,16 @@ class EStopLatch:
         self.latched = True
         self.reason = reason
         self.since_s = now_s
+        self._changed()
+
+    def _changed(self) -> None:
+        if self.on_change is not None:
+            try:
+                self.on_change(self.latched, self.reason)
+            except Exception:  # the latch itself must hold whatever the hook does
+                import logging
+
+                logging.getLogger(__name__).exception("e-stop latch: on_change failed")
 
     @property
     def any_pressed(self) -> bool:
@@ -57,4 +71,5 @@ class EStopLatch:
             return False, f"e-stop input still pressed: {', '.join(pressed)}; release it first"
         self.latched = False
         self.reason = ""
+        self._changed()
         return True, ""

@@ -146,6 +146,10 @@ class SupervisorConfig:
     control_period_s: float = 0.02
     # Per subsystem (by name) when its loop runs at another period (the arms at 200 Hz).
     control_periods_s: Mapping[str, float] = field(default_factory=dict)
+    # A reset is one press: requests closer together than this are one held press, which acts
+    # only on its first request (the rising edge), so a stream of resets cannot clear every new
+    # latch as it happens.
+    reset_release_s: float = 0.1
 
 
 CLOCK_RULE = "monotonic clock: now may not run backwards"
@@ -181,6 +185,7 @@ class Supervisor:
         self.transitions: list[Transition] = []
         self.events: list[tuple[float, str, str]] = []  # (t, subsystem, message)
         self._now = -math.inf
+        self._last_reset_request_s = -math.inf
         self.clock_refusals = 0
 
     @property
@@ -338,13 +343,26 @@ class Supervisor:
             if s.state is State.ENABLED:
                 self._set_state(s, State.DISABLED, "disabled by request", now_s)
 
-    def reset(self, now_s: float) -> None:
+    def reset(self, now_s: float, source: Source) -> None:
         """Clear the e-stop latch (inputs released) and latched faults; everything DISABLED.
 
-        All or nothing: every precondition is checked before anything changes, so a refused
-        reset leaves every latch exactly as it was.
+        Only from an operator (``Source.TELEOP``), never from navigation or a policy; only on the
+        rising edge of a request (a request within ``reset_release_s`` of the previous one is a
+        held press: refused); never while its cause is present (an e-stop input pressed, a
+        device's feedback stale). All or nothing: every precondition is checked before anything
+        changes, so a refused reset leaves every latch exactly as it was.
         """
         self._advance(now_s, "reset")
+        if source is not Source.TELEOP:
+            raise SupervisorError(f"reset refused: only an operator (teleop) source may reset, "
+                                  f"not {source.name.lower()}")
+        since = now_s - self._last_reset_request_s
+        self._last_reset_request_s = now_s
+        if since < self.config.reset_release_s:
+            raise SupervisorError(
+                f"reset refused: {since:.3f} s after the previous reset request (< "
+                f"{self.config.reset_release_s:g} s: a held press acts once); release and press "
+                "again")
         pressed = sorted(n for n, p in self.estop.inputs.items() if p)
         if self.estop.latched and pressed:
             raise SupervisorError(f"e-stop input still pressed: {', '.join(pressed)}; "
