@@ -72,6 +72,7 @@ from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import TracebackType
 from typing import Any
 
@@ -87,6 +88,7 @@ from yor_host.hal.lift import LiftDriver
 from yor_host.kinematics.se2 import SE2
 from yor_host.runtime.devices import ReconnectingBus
 from yor_host.runtime.endpoints import Endpoints
+from yor_host.runtime.estop_store import EStopStore
 from yor_host.runtime.loop import FixedRateLoop
 from yor_host.runtime.state import pose_dict
 from yor_host.runtime.wiring import build_wiring
@@ -155,7 +157,8 @@ class RobotRuntime:
                  can_buses: Mapping[str, can.BusABC] | None = None,
                  verify_base: bool = True, bus_retry_s: float = 0.5,
                  bus_silence_s: float = 1.0,
-                 say: Callable[[str], None] = lambda _s: None) -> None:
+                 say: Callable[[str], None] = lambda _s: None,
+                 estop_file: str | Path | None = None) -> None:
         from yor_host.hal.swerve import SwerveDriver
         from yor_host.hal.swerve_config import load_swerve_config
 
@@ -200,9 +203,18 @@ class RobotRuntime:
         self.wiring = build_wiring(
             cfg, lift_driver=lift_driver, base_driver=base_driver, arm_buses=arm_buses or None,
             gripper_port=ep.gripper_port if "grippers" in subsystems else None,
-            gripper_clock=self.clock.now, grippers_off_lock=True)
+            gripper_clock=self.clock.now, grippers_off_lock=True, clock=self.clock.now)
         self._gripper_retry_at: dict[str, float] = {}
         self.supervisor = self.wiring.supervisor
+        # The e-stop latch across restarts (``yor supervise`` keeps it in the state directory):
+        # a run that ended latched starts latched, until an operator resets it.
+        self.estop_store = EStopStore(estop_file) if estop_file is not None else None
+        if self.estop_store is not None:
+            why = self.estop_store.load()
+            if why:
+                self.supervisor.request_estop(f"latched when the last run ended ({why})",
+                                              self.clock.now())
+            self.supervisor.estop.on_change = self.estop_store.save
         self.verify_base = verify_base
         self._base_verified_connects = -1
         self._base_verify_retry_at = -math.inf
@@ -295,9 +307,10 @@ class RobotRuntime:
         with self.locked() as now:
             self.supervisor.request_estop(why, now)
 
-    def reset(self) -> None:
+    def reset(self, source: Source = Source.TELEOP) -> None:
+        """The operator's reset (the supervisor refuses it from navigation or a policy)."""
         with self.locked() as now:
-            self.supervisor.reset(now)
+            self.supervisor.reset(now, source)
 
     def _event(self, name: str, text: str) -> None:
         t = self.clock.now()
