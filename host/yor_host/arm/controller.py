@@ -154,13 +154,15 @@ class ArmController:
         return bool(self.traj.done)
 
     def set_joint_target(self, q_target: npt.ArrayLike,
-                         qd_target: npt.ArrayLike | None = None) -> None:
-        """Plan to joint angles q_target [rad] (6,). Raises TrajectoryError (mode unchanged)."""
+                         qd_target: npt.ArrayLike | None = None, *,
+                         check_path: Callable[[FloatArray], str] | None = None) -> None:
+        """Plan to joint angles q_target [rad] (6,). Raises TrajectoryError (mode unchanged),
+        also when ``check_path`` finds a reason against a sample of the planned path."""
         # In HOLD the reference is reset to the measured pose; if the target is then refused the
         # mode stays HOLD and that reference is unused (the next accepted target resets again).
         self._start_state_for_plan()
         try:
-            self.traj.set_target(q_target, qd_target)
+            self.traj.set_target(q_target, qd_target, check_path=check_path)
         except TrajectoryError as e:
             raise TrajectoryError(f"{self.arm} arm: {e}", e.joint) from e
         self.mode = Mode.TRACK

@@ -17,6 +17,7 @@ a Ruckig brake to rest, checked the same way, so the references always end at re
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Final
 
 import numpy as np
@@ -33,6 +34,9 @@ _RAD_TO_DEG: Final[float] = 180.0 / math.pi
 # re-planning onto a target on a limit); such a target must not be refused because of it, and the
 # references may pass a limit by that much (the supervisor's limiter clamps exactly).
 _RANGE_EPS_RAD: Final[float] = 1e-8
+# A path is checked (collisions) at samples no joint moves more than this between (~1 cm at the
+# PiPER's reach of ~0.6 m).
+PATH_RESOLUTION_RAD: Final[float] = 0.02
 
 
 class TrajectoryError(RefusedError):
@@ -139,12 +143,16 @@ class JointTrajectory:
                 )
         return q
 
-    def set_target(self, q_target: npt.ArrayLike, qd_target: npt.ArrayLike | None = None) -> None:
+    def set_target(self, q_target: npt.ArrayLike, qd_target: npt.ArrayLike | None = None, *,
+                   check_path: Callable[[FloatArray], str] | None = None) -> None:
         """Plan from the current reference state to q_target [rad] with velocity qd_target [rad/s].
 
         qd_target defaults to zero (arrive at rest). Raises TrajectoryError, keeping the current
         plan, if the target is outside the range, |qd_target| exceeds v_max, or the trajectory
-        (including the brake to rest after a moving target) would leave the range.
+        (including the brake to rest after a moving target) would leave the range. With
+        ``check_path``, the planned path is sampled so that no joint moves more than
+        ``PATH_RESOLUTION_RAD`` between samples (the end included), and a sample for which
+        ``check_path(q)`` returns a reason (a collision) refuses the target the same way.
         """
         if not self._initialised:
             raise TrajectoryError("reset(q_measured) must be called before set_target")
@@ -172,6 +180,8 @@ class JointTrajectory:
             b.current_acceleration = [0.0] * self.n
             segments.append(self._calculate(b))
         self._check_extrema(segments)
+        if check_path is not None:
+            self._check_path(segments, check_path)
         self._segments = segments
         self._t = 0.0
         if len(segments) == 2:
@@ -186,6 +196,24 @@ class JointTrajectory:
         if result not in (ruckig.Result.Working, ruckig.Result.Finished):
             raise TrajectoryError(f"Ruckig could not plan this target: {result}")
         return traj
+
+    def _check_path(self, segments: list[ruckig.Trajectory],
+                    check: Callable[[FloatArray], str]) -> None:
+        # Sample spacing: no joint faster than its v_max, so h * v_max bounds every step.
+        h = PATH_RESOLUTION_RAD / float(np.max(self._v_max))
+        elapsed = 0.0
+        for seg in segments:
+            n = max(1, math.ceil(seg.duration / h))
+            for k in range(1, n + 1):
+                t = seg.duration * k / n
+                q, _, _ = seg.at_time(t)
+                why = check(np.asarray(q, dtype=np.float64))
+                if why:
+                    raise TrajectoryError(
+                        f"the path to this target would collide {elapsed + t:.2f} s into the "
+                        f"motion, at q = [{', '.join(f'{v:.3f}' for v in q)}] rad: {why} "
+                        f"(checked every {PATH_RESOLUTION_RAD} rad): target refused")
+            elapsed += seg.duration
 
     def _check_extrema(self, segments: list[ruckig.Trajectory]) -> None:
         # A reference found outside the range (after a reset there) may stay where it is, never

@@ -66,7 +66,8 @@ class ArmControl(Protocol):
 
     def solve_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike) -> _TaskSolution: ...
 
-    def set_joint_target(self, q_target: npt.ArrayLike) -> None: ...
+    def set_joint_target(self, q_target: npt.ArrayLike, *,
+                         check_path: Callable[[np.ndarray], str] | None = None) -> None: ...
 
     def hold(self, now_s: float, q: npt.ArrayLike, qd: npt.ArrayLike,
              lift_travel_m: float) -> MitCommand: ...
@@ -98,7 +99,11 @@ class ArmSubsystem:
     collision_check: Callable[[np.ndarray], list[str]] | None = None
     lift_travel_m: Callable[[], float] = lambda: 0.0
     devices: tuple[str, ...] = ()
-    _solved: dict[ArmCommand, np.ndarray] = field(default_factory=dict)
+    # Checked targets by (command, lift travel in mm): a target is re-checked when the lift moved.
+    _solved: dict[tuple[ArmCommand, int], np.ndarray] = field(default_factory=dict)
+    # The command whose path was refused, and why: the same command streamed again holds
+    # without planning again (until another command arrives).
+    _path_refused: tuple[ArmCommand, str] | None = None
     _active: ArmCommand | None = None
     _seen: float = -math.inf
     clamps: list[str] = field(default_factory=list)
@@ -123,16 +128,16 @@ class ArmSubsystem:
             if self.powered_off:
                 raise CommandError(self.name, "park", "park", "already parked and disabled: "
                                    "bring the arm up (enable, MIT mode) before moving it")
-            if command not in self._solved:  # like a target: checked once
+            if self._key(command) not in self._solved:  # like a target: checked once
                 self._check_park()
-                self._solved[command] = pk.park_pose(self.side)
+                self._solved[self._key(command)] = pk.park_pose(self.side)
             return
         if command.kind == "disable":
             why = self.disable_blocker(self.driver.now_s)
             if why:
                 raise CommandError(self.name, "disable", "0x471", why)
             return
-        if command.kind == "hold" or command in self._solved:
+        if command.kind == "hold" or self._key(command) in self._solved:
             return  # a stream re-submits its target every tick: checked (and solved) once
         lim = self.controller.limits
         if command.kind == "joint":
@@ -166,9 +171,28 @@ class ArmSubsystem:
             if pairs:
                 raise CommandError(self.name, "target", tuple(round(x, 4) for x in q),
                                    f"would collide: {', '.join(pairs[:4])} (model geometry)")
-        self._solved[command] = q
+        self._solved[self._key(command)] = q
         if len(self._solved) > 64:
             self._solved.pop(next(iter(self._solved)))
+
+    def _key(self, command: ArmCommand) -> tuple[ArmCommand, int]:
+        return command, round(float(self.lift_travel_m()) * 1000.0)
+
+    def _path_check(self, q_start: np.ndarray) -> Callable[[np.ndarray], str] | None:
+        """The collision check of a planned path's samples: contacts the start pose already has
+        are allowed along it, and an arm starting on its own park rest may touch that rest
+        while it leaves it; any other contact refuses the path."""
+        if self.collision_check is None:
+            return None
+        start_all = self._collisions(q_start, allow_own_rest=False)
+        leaving_rest = len(pk.allowed_rest_contacts(self.side, start_all)) < len(start_all)
+        start = set(start_all)
+
+        def check(q: np.ndarray) -> str:
+            pairs = [p for p in self._collisions(q, allow_own_rest=leaving_rest)
+                     if p not in start]
+            return f"would collide: {', '.join(pairs[:4])} (model geometry)" if pairs else ""
+        return check
 
     def _collisions(self, q: np.ndarray, allow_own_rest: bool) -> list[str]:
         """The model's contacts with this arm at ``q`` (the other arm where it is measured),
@@ -284,17 +308,23 @@ class ArmSubsystem:
         else:
             self.park_phase = ""
             self._park_ok_since = math.inf
+            refused = self._path_refused
+            if refused is not None and refused[0] == command:
+                changes.append(Change("target", float("nan"), float("nan"), refused[1]))
+                return self.controller.hold(now_s, q, qd, self.lift_travel_m()), changes
             if from_rest or (command is not self._active and command != self._active):
-                target = self._solved.get(command)
-                if target is None:  # not checked through submit(): check now
+                self._path_refused = None
+                target = self._solved.get(self._key(command))
+                if target is None:  # not checked through submit() (or the lift moved): now
                     self.check(command)
-                    target = self._solved[command]
+                    target = self._solved[self._key(command)]
                 try:
-                    self.controller.set_joint_target(target)
+                    self.controller.set_joint_target(target, check_path=self._path_check(q))
                 except RefusedError as e:
                     changes.append(Change("target", float("nan"), float("nan"), str(e)))
                     mit = self.controller.hold(now_s, q, qd, self.lift_travel_m())
                     self._active = None
+                    self._path_refused = (command, str(e))
                     return mit, changes
                 self._active = command
             mit = self.controller.step(now_s, q, qd, self.lift_travel_m())
