@@ -185,7 +185,7 @@ def test_to_dict_round_trips() -> None:
     raw = to_dict(BASE)
     assert set(raw) == {"lift", "safety", "base", "arms", "api", "nav"}
     assert set(raw["nav"]) == {"mapping", "local_map", "planner", "tracker", "fusion",
-                               "navigator", "grid"}
+                               "navigator", "grid", "mapping_process"}
     assert with_overrides(BASE, {}) == BASE
     assert isinstance(BASE, RobotConfig)
 

@@ -95,15 +95,16 @@ def test_an_expired_lease_brings_the_lift_to_its_stop(ready: LiftRobot) -> None:
     r = ready
     c = RobotClient(**r.client_kwargs()).connect()
     try:
-        c.acquire("cli", ["lift"], timeout_s=0.3, renew=False)  # a client that then goes silent
+        lease_s = 0.5  # longer than the supervisor's 0.25 s command watchdog, by a margin
+        c.acquire("cli", ["lift"], timeout_s=lease_s, renew=False)  # a client then silent
         c.enable(["lift"])
         # 10 mm/s: under the homing speed, the firmware's cap above the travel explored so far.
         c.lift_velocity(0.01)
-        c.wait_for(lambda s: s.lift is not None and s.lift.velocity_mps > 0.007, 2.0, "rising")
         t_cmd = time.monotonic()
-        # The standing velocity is re-submitted while the lease lives (longer than the
-        # supervisor's 0.25 s command watchdog)...
-        time.sleep(0.25)
+        c.wait_for(lambda s: s.lift is not None and s.lift.velocity_mps > 0.007, 2.0, "rising")
+        # The standing velocity is re-submitted while the lease lives (past the supervisor's
+        # 0.25 s command watchdog)...
+        time.sleep(max(0.0, t_cmd + 0.35 - time.monotonic()))
         assert _plant_moving(r) and c.lease in r.server.leases
         # ... and the lease's expiry stops it.
         c.wait_for(lambda s: s.lift is not None and not s.lift.moving
@@ -111,7 +112,7 @@ def test_an_expired_lease_brings_the_lift_to_its_stop(ready: LiftRobot) -> None:
         took = time.monotonic() - t_cmd
         assert c.lease not in r.server.leases
         assert any("expired" in text for _, text in r.server.events)
-        assert 0.3 <= took <= 0.3 + 0.6, took  # lease timeout + the lift's stop
+        assert lease_s <= took <= lease_s + 0.6, took  # lease timeout + the lift's stop
         assert not _plant_moving(r)
         with pytest.raises(RefusedError, match="expired"):
             c.lift_velocity(0.02)
@@ -136,6 +137,7 @@ def test_estop_from_a_second_client_and_reset_only_by_an_operator(ready: LiftRob
         assert r.supervisor.estop.latched
         with pytest.raises(RefusedError, match="not enabled"):
             a.lift_velocity(0.02)
+        time.sleep(0.15)  # a new press: not within reset_release_s of the fixture's reset
         assert b.reset("cli").ok
         s = b.wait_for(lambda s: not s.estopped, 1.0, "the reset")
         assert s.subsystems["lift"].state == "disabled"

@@ -107,6 +107,8 @@ def test_supervise_runs_navigation_from_the_config_and_its_state_is_idle(
                            serve_api=False)
     assert result.ok, result.reason
     assert seen["nav"]["configured"] and seen["nav"]["phase"] == "idle"
-    assert {"nav", "costmap", "mapping"} <= set(seen["loops"])
+    # Mapping in its worker process ([nav] mapping_process = true, as shipped): no mapping loop.
+    assert {"nav", "costmap"} <= set(seen["loops"]) and "mapping" not in seen["loops"]
+    assert seen["nav"]["mapper"] == "running"
     assert seen["status"].status == "idle"  # what `yor state` shows: idle, not unavailable
     assert seen["shape"] == (128, 128)

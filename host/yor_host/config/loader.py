@@ -18,7 +18,14 @@ from yor_host.config.api import API_SPEC, ApiConfig, cross_checks_api
 from yor_host.config.arms import ARMS_SPEC, ArmsConfig
 from yor_host.config.base import BASE_SPEC, BaseConfig, cross_checks_base
 from yor_host.config.lift import LIFT_SPEC, LiftConfig, cross_checks_lift
-from yor_host.config.nav import NAV_SECTIONS, NavConfig, check_nav, cross_checks_nav, nav_params
+from yor_host.config.nav import (
+    NAV_KEYS_SPEC,
+    NAV_SECTIONS,
+    NavConfig,
+    check_nav,
+    cross_checks_nav,
+    nav_params,
+)
 from yor_host.config.safety import SAFETY_SPEC, SafetyConfig, cross_checks_safety
 from yor_host.config.schema import Spec, check_table, read_toml, unknown
 from yor_host.core import resources
@@ -109,6 +116,7 @@ def to_dict(cfg: RobotConfig) -> dict[str, dict[str, Any]]:
         for name, (_, spec) in NAV_SECTIONS.items()
     }
     out["nav"]["grid"] = dataclasses.asdict(cfg.nav.grid)  # [nav.grid]: keys are its fields
+    out["nav"].update({key: getattr(cfg.nav, key) for key in NAV_KEYS_SPEC})  # [nav]'s own
     return out
 
 

@@ -21,7 +21,17 @@ from yor_host.config.nav_params import (
     TrackerParams,
 )
 from yor_host.config.safety import SafetyConfig
-from yor_host.config.schema import Bool, Num, Spec, ceil, check_table, nonneg, pos, unknown
+from yor_host.config.schema import (
+    Bool,
+    Num,
+    Spec,
+    ceil,
+    check_table,
+    check_value,
+    nonneg,
+    pos,
+    unknown,
+)
 
 NavSpec = Mapping[str, tuple[str, Spec]]
 
@@ -99,6 +109,13 @@ _NAV_NAVIGATOR_SPEC: Final[NavSpec] = {
     "dock_settle_timeout_s": ("dock_settle_timeout_s", pos(60.0)),
 }
 
+#: [nav]'s own keys (beside its sub-tables): NavConfig fields of the same name.
+NAV_KEYS_SPEC: Final[dict[str, Spec]] = {
+    "mapping_process": Bool(),
+}
+#: The key of [nav]'s own keys in check_nav's sections.
+NAV_OWN: Final[str] = ""
+
 #: [nav.grid]: not among NAV_SECTIONS (its origin may be negative; every NAV_SECTIONS number is
 #: non-negative), checked and built beside them. Keys are GridParams' fields.
 GRID_SPEC: Final[dict[str, Spec]] = {
@@ -132,6 +149,8 @@ class NavConfig:
     fusion: FusionParams
     navigator: NavigatorParams
     grid: GridParams = field(default_factory=GridParams)
+    #: Mapping and the live cost map in a worker process (yor_host.runtime.mapper), else threads.
+    mapping_process: bool = True
 
 
 
@@ -148,9 +167,17 @@ def check_nav(
         return None
     before = len(problems)
     for name in body:
-        if name not in NAV_SECTIONS and name != "grid":
-            problems.append((f"nav.{name}", unknown(f"nav.{name}", [*NAV_SECTIONS, "grid"],
-                                                     "table")))
+        if name not in NAV_SECTIONS and name != "grid" and name not in NAV_KEYS_SPEC:
+            problems.append((f"nav.{name}", unknown(f"nav.{name}", [*NAV_SECTIONS, "grid",
+                                                                    *NAV_KEYS_SPEC], "table")))
+    own: dict[str, object] = {}
+    for key, key_spec in NAV_KEYS_SPEC.items():
+        if key not in body:
+            problems.append((f"nav.{key}", f"nav.{key} missing"))
+        elif (problem := check_value(f"nav.{key}", body[key], key_spec)) is not None:
+            problems.append((f"nav.{key}", problem))
+        else:
+            own[key] = body[key]
     sections: dict[str, dict[str, object]] = {}
     for name, (_, spec) in NAV_SECTIONS.items():
         flat = {key: key_spec for key, (_, key_spec) in spec.items()}
@@ -160,6 +187,7 @@ def check_nav(
     grid = check_table("nav.grid", body.get("grid"), GRID_SPEC, problems)
     if grid is not None:
         sections["grid"] = grid
+    sections[NAV_OWN] = own
     return sections if len(problems) == before else None
 
 
@@ -180,7 +208,7 @@ def nav_params(sections: Mapping[str, Mapping[str, object]],
         problems.append(("nav.grid", f"nav.grid: {exc}"))
     if problems:
         return None
-    return NavConfig(**built)  # type: ignore[arg-type]
+    return NavConfig(**built, **sections[NAV_OWN])  # type: ignore[arg-type]
 
 
 

@@ -10,7 +10,9 @@ Drivers take a bus URL from configuration and never know whether the bus is real
     A socketcand server (the simulator, ``hil_sim.socketcand.SocketcandServer``) serving CHANNEL,
     for buses shared between processes on this machine. HOST must be ``127.0.0.1`` or
     ``localhost`` (opened as 127.0.0.1): simulated CAN traffic never leaves the machine.
-    ``::1`` is refused too, because python-can's socketcand client only speaks IPv4.
+    ``::1`` is refused too (the socketcand clients speak IPv4 only). Opened with the project's
+    lean client, :class:`yor_host.hal.socketcand_bus.SocketcandBus`; with the environment
+    variable ``YOR_SOCKETCAND_CLIENT=python-can``, with python-can's own (for comparisons).
 
 Anything else, or a URL with a missing or malformed part, raises :class:`BusUrlError` naming the
 URL; a well-formed URL python-can cannot open (no SocketCAN in this kernel, no such interface)
@@ -24,6 +26,7 @@ failures are counted and described, never raised into a control loop.
 from __future__ import annotations
 
 import logging
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -35,6 +38,7 @@ from yor_host.core.errors import ConfigError, DeviceError
 
 SOCKETCAND_HOSTS = {"127.0.0.1": "127.0.0.1", "localhost": "127.0.0.1"}
 FORMS = "socketcan:CHANNEL, virtual:NAME or socketcand://127.0.0.1:PORT/CHANNEL"
+SOCKETCAND_CLIENT_ENV = "YOR_SOCKETCAND_CLIENT"  # "python-can": python-can's socketcand client
 
 # Network interface names are at most 15 characters (IFNAMSIZ 16 with the terminator).
 _IFNAME = re.compile(r"[A-Za-z0-9_.\-]{1,15}")
@@ -155,10 +159,21 @@ def open_bus(url: str, **bus_kwargs: Any) -> can.BusABC:
     clash = set(kw) & set(bus_kwargs)
     if clash:
         raise BusUrlError(f"CAN bus URL {url!r}: {sorted(clash)} come from the URL, not kwargs")
+    # --- socketcand client (hal/socketcand_bus.py); YOR_SOCKETCAND_CLIENT=python-can for
+    # python-can's own client (comparisons) ---
     if spec.interface == "socketcand":
+        if os.environ.get(SOCKETCAND_CLIENT_ENV, "") != "python-can":
+            from yor_host.hal.socketcand_bus import SocketcandBus
+
+            assert spec.host is not None and spec.port is not None
+            try:
+                return SocketcandBus(spec.channel, spec.host, spec.port, **bus_kwargs)
+            except (can.CanError, OSError, ValueError) as exc:
+                raise BusOpenError(f"cannot open CAN bus {url!r} (socketcand): {exc}") from exc
         # python-can's client warns whenever a TCP read ends mid-frame, which is normal at
         # high frame rates; real trouble still surfaces as errors.
         logging.getLogger("can.interfaces.socketcand.socketcand").setLevel(logging.ERROR)
+    # --- end socketcand client ---
     try:
         return can.Bus(**kw, **bus_kwargs)
     except (can.CanError, OSError, ImportError, ValueError) as exc:

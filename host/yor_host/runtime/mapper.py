@@ -436,9 +436,12 @@ class MapperLink:
 
     def _spawn(self) -> None:
         now = self.clock()
+        # One BLAS thread (unless set otherwise): its products are N x 3 by 3 x 3, and idle BLAS
+        # threads spinning would take the control process's core.
+        env = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", **os.environ}
         try:
             self.proc = subprocess.Popen([self.python, "-m", "yor_host.runtime.mapper",
-                                          str(self.dir)], stdin=subprocess.DEVNULL)
+                                          str(self.dir)], stdin=subprocess.DEVNULL, env=env)
         except OSError as e:  # never an error of the runtime's loop (that would e-stop)
             self._restart_at = now + self._backoff_s
             self.status = f"down: cannot start ({e}), retrying in {self._backoff_s:.1f} s"

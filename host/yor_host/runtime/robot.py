@@ -17,7 +17,9 @@ loop           period                                      does
 ``grippers``   half the grippers' read period (100 Hz)     when the gripper subsystem exists
 ``nav``        ``1 / nav.tracker.rate_hz`` (50 Hz)         tracking -> ``Source.NAVIGATION``
 ``costmap``    ``1 / nav.local_map.rate_hz`` (10 Hz)       newest depth frame -> live map
+               (mapping worker: the tracking rate)         (the worker's newest map -> nav)
 ``mapping``    ``1 / nav.mapping.update_rate_hz`` (5 Hz)   newest depth frame -> voxel map
+               (none with the mapping worker)
 =============  ==========================================  =================================
 
 *Threads and the lock.* One thread per loop, and ONE re-entrant lock (:attr:`RobotRuntime.lock`)
@@ -31,11 +33,16 @@ is one wake-up per loop period (measured in bench/bench_runtime.py). Navigation 
 own (:attr:`RobotRuntime.nav_lock`); the two are never held together, so mapping (tens of ms)
 never holds up the supervisor.
 
-*Mapping* runs in this process, on its own 5 Hz thread, fed the newest depth frame (frames
-arriving faster are dropped, never queued): the voxel map, the cost map and the navigator share
-one :class:`~yor_host.nav.stack.NavStack`, and a process of its own would need the map shipped
-over the network interface every update. Its CPU is measured separately in the bench; should it
-move (to the Jetson), its inputs and output are already the two methods below and the cost map.
+*Mapping* (the voxel map, 5 Hz) and the live cost map (10 Hz) run in a worker process of their
+own with ``[nav] mapping_process = true`` (as shipped; :mod:`yor_host.runtime.mapper`): tens of
+ms of numpy per depth frame, which as threads here held the interpreter lock and made the control
+loops overrun on a 2-core computer. :meth:`RobotRuntime.feed_cloud` sends each frame to it with
+the fused pose at arrival; the ``costmap`` loop (at the tracking rate) hands the worker's newest
+cost map to the navigator (a copy, no numpy work); start() starts the worker, stop() ends it, and
+one that exits is reported in the state's ``nav`` (``mapper``) and restarted after a back-off,
+navigation stopping meanwhile on its stale map. With ``false`` the two run here as the
+``costmap`` and ``mapping`` loops, fed the newest depth frame (frames arriving faster are
+dropped, never queued), on the one :class:`~yor_host.nav.stack.NavStack` (in-process tests).
 
 *Devices that are missing or drop out.* The lift's driver reopens its port by itself; the CAN
 buses are :class:`~yor_host.runtime.devices.ReconnectingBus` es. A subsystem whose device is
@@ -227,7 +234,10 @@ class RobotRuntime:
 
             self.nav_stack = NavStack(cfg.nav, nav.geometry, nav.shape, nav.initial,
                                       self.clock.now(), clock=self.clock.now)
-        self._cloud: tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], float] | None = None
+        # [nav] mapping_process: the mapping worker's link (yor_host.runtime.mapper), made by
+        # start_mapper() (start()); None: no worker (threads, or not started).
+        self.mapper: Any = None
+        self._cloud: tuple[npt.NDArray[Any], npt.NDArray[np.float64], float] | None = None
         self._cloud_seq = 0
         self._slam_count = 0
         self._slam_verdicts: dict[str, int] = {}
@@ -342,8 +352,13 @@ class RobotRuntime:
             add("grippers", poll / 2.0, self._step_grippers)
         if self.nav_stack is not None:
             add("nav", 1.0 / cfg.nav.tracker.rate_hz, self._step_nav)
-            add("costmap", 1.0 / cfg.nav.local_map.rate_hz, self._step_costmap)
-            add("mapping", 1.0 / cfg.nav.mapping.update_rate_hz, self._step_mapping)
+            if cfg.nav.mapping_process:
+                # The mapping worker (yor_host.runtime.mapper) maps; this loop hands its newest
+                # cost map to the navigator, at the tracking rate (no numpy beyond a copy).
+                add("costmap", 1.0 / cfg.nav.tracker.rate_hz, self._step_costmap)
+            else:
+                add("costmap", 1.0 / cfg.nav.local_map.rate_hz, self._step_costmap)
+                add("mapping", 1.0 / cfg.nav.mapping.update_rate_hz, self._step_mapping)
         return loops
 
     def _loop_error(self, exc: BaseException) -> None:
@@ -538,6 +553,9 @@ class RobotRuntime:
         return cloud
 
     def _step_costmap(self, _t: float) -> None:
+        if self.cfg.nav.mapping_process:
+            self._take_map()
+            return
         cloud = self._take_cloud("costmap")
         if cloud is None:
             return
@@ -548,6 +566,20 @@ class RobotRuntime:
                 stack.on_cloud(*cloud)
             finally:
                 stack.mapping = mapping
+
+    def _take_map(self) -> None:
+        """The mapping worker's newest map (checked and copied by the link) to the navigator."""
+        link = self.mapper
+        if link is None or not link.poll(self.clock.now()):
+            return
+        upd = link.take()
+        stack = self.nav_stack
+        with self.nav_lock:
+            stack.map_updates, stack.cost_updates = link.map_updates, link.cost_updates
+            stack.last_fused_at = upd.header.stamp_s
+            if upd.occupancy is not None:
+                stack.occupancy = upd.occupancy
+            stack.navigator.on_cost_map(upd.cost, stack.pose, upd.header.stamp_s)
 
     def _step_mapping(self, _t: float) -> None:
         stack = self.nav_stack
@@ -588,10 +620,16 @@ class RobotRuntime:
     def feed_cloud(self, points_camera: npt.ArrayLike, base_t_camera: npt.ArrayLike,
                    stamp: float) -> None:
         """The newest depth cloud (camera frame) with the camera's pose on the base; the cost
-        map (10 Hz) and mapping (5 Hz) loops take the newest one when they run."""
-        self._cloud = (np.asarray(points_camera, dtype=np.float64),
-                       np.asarray(base_t_camera, dtype=np.float64), float(stamp))
+        map (10 Hz) and mapping (5 Hz) loops take the newest one when they run. With the
+        mapping worker: sent to it at once with the fused pose now (never waiting for a lock)."""
+        link = self.mapper if self.cfg.nav.mapping_process else None
+        pts = np.asarray(points_camera, dtype=np.float32 if link is not None else np.float64)
+        self._cloud = (pts, np.asarray(base_t_camera, dtype=np.float64), float(stamp))
         self._cloud_seq += 1
+        if link is not None and self.nav_stack is not None:
+            stack = self.nav_stack
+            link.send_cloud(self._cloud_seq, pts, self._cloud[1], float(stamp), stack.pose,
+                            stack.slam_ok, stack.mapping)
 
     def navigate_to(self, goal: SE2, dock: bool = False, name: str = "") -> None:
         """Plan and drive to a map-frame goal (replaces a move_to)."""
@@ -650,8 +688,22 @@ class RobotRuntime:
         self._started = True
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
+        self.start_mapper()
         for loop in self.loops:
             loop.start()
+
+    def start_mapper(self) -> None:
+        """With ``[nav] mapping_process``: the mapping worker's link and process (start() calls
+        it; lock-step tests that step the loops themselves may call it alone)."""
+        if self.nav_stack is None or not self.cfg.nav.mapping_process or self.mapper is not None:
+            return
+        from yor_host.runtime.mapper import MapperLink
+
+        stack = self.nav_stack
+        self.mapper = MapperLink(self.cfg.nav, stack.geometry, stack.shape, clock=self.clock.now,
+                                 max_points=self.cfg.api.max_cloud_points,
+                                 on_event=lambda text: self._event("nav", text))
+        self.mapper.start()
 
     def buses_waiting(self, timeout_s: float) -> dict[str, str]:
         """Wait up to ``timeout_s`` for the CAN buses to open; subsystem -> why, for those still
@@ -694,6 +746,8 @@ class RobotRuntime:
                 sub.driver.disconnect()  # torque stays on: the jaw keeps its hold
         for b in self._owned_buses:
             b.shutdown()
+        if self.mapper is not None:  # after the devices' stops: SIGTERM, then SIGKILL
+            self.mapper.close()
         if self._switch_interval is not None:
             sys.setswitchinterval(self._switch_interval)  # as it was before start()
         return ended
@@ -738,7 +792,11 @@ class RobotRuntime:
                 "map_updates": stack.map_updates, "cost_updates": stack.cost_updates,
                 "slam_ok": stack.slam_ok, "slam_poses": self._slam_count,
                 "slam_verdicts": dict(self._slam_verdicts),
-                "clouds": self._cloud_seq}
+                "clouds": self._cloud_seq,
+                "mapper": ("threads" if not self.cfg.nav.mapping_process else
+                           "not started" if self.mapper is None else self.mapper.status)}
+            if self.mapper is not None:
+                out["mapper_counts"] = self.mapper.counts()
             move = self._move
             if move is not None:
                 out.update({"phase": self._move_phase, "frame": self._move_frame,

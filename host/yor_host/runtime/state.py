@@ -24,7 +24,10 @@ dict. Keys (stable):
   ``phase`` (the navigator's, or a move_to's ``moving`` / ``arrived``), ``goal`` (pose or
   ``null``), ``frame`` (the goal's: ``map``, or ``odom`` for a move_to in odom or base),
   ``stop_reason``, ``plans``, ``map_updates``, ``cost_updates``, ``slam_ok``, ``slam_poses``
-  (fused), ``slam_verdicts`` (the fusion's verdict -> count) and ``clouds`` (received).
+  (fused), ``slam_verdicts`` (the fusion's verdict -> count) and ``clouds`` (received);
+  ``mapper`` (the mapping worker: ``running``, ``down: exit code N, restarting in T s``, ``not
+  started``, ``stopped``; ``threads`` without it) and, with it, ``mapper_counts`` (its pid,
+  restarts, clouds sent / not sent, maps received / refused, the worker's drops and refusals).
 - ``loops``: loop name -> ``{"iterations", "overruns", "period_p99_s", "step_p99_s",
   "errors"}``.
 """
