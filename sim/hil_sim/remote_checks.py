@@ -89,6 +89,126 @@ def rates(samples: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
     return out
 
 
+# -- what a kill -9 is measured against -----------------------------------------------------------
+SPARK_HEARTBEAT_TIMEOUT_S: Final[float] = 0.1
+"""The SPARKs' heartbeat timeout the emulator uses (``hil_sim.spark.DEFAULT_HEARTBEAT_TIMEOUT_S``,
+REV's "about 100 ms", unconfirmed)."""
+TRUTH_SLACK_S: Final[float] = 0.05
+"""Ground truth's resolution: 100 Hz samples, and the simulator's device threads' scheduling."""
+LIFT_COAST_S: Final[float] = 0.1
+"""Motor off to carriage at rest: the lead screw's friction stops it (hil_sim.mp.lift_plant)."""
+ARM_SETTLE_S: Final[float] = 1.0
+"""A PiPER reaching the reference of its last MIT command (its stiffness, no host) and at rest."""
+ARM_DRIFT_1S_MM: Final[float] = 3.0
+"""EE drift within 1 s of an arm at rest on its last command (the arms fault matrix's creep)."""
+JAW_STOP_S: Final[float] = 0.05
+"""A jaw at rest once the servo's goal is its present position (the Bus Watchdog fired)."""
+JAW_DRIFT_1S_RAD: Final[float] = 0.02
+"""Jaw drift within 1 s of the Bus Watchdog's stop (torque on, holding its position)."""
+# At rest, on ground truth.
+BASE_REST_MPS: Final[float] = 0.01
+BASE_REST_RADPS: Final[float] = 0.02
+LIFT_REST_MPS: Final[float] = 0.0005
+ARM_REST_RADPS: Final[float] = 0.02
+GRIPPER_REST_RADPS: Final[float] = 0.02
+
+
+def watchdog_limits(lift_link_timeout_s: float = 0.25, base_stopping_time_s: float = 0.35,
+                    gripper_bus_watchdog_s: float = 0.1) -> dict[str, float]:
+    """Per device, the longest stop (s from the ``kill -9`` of ``yor supervise`` until at rest)
+    its own watchdog allows: the lift's link timeout plus its coast; the SPARKs' heartbeat
+    timeout plus the base's stopping time; the PiPER settling on its last command; the Bus
+    Watchdog plus the jaw's stop; each plus ground truth's resolution. Defaults: the shipped
+    configuration (``lift.link_timeout_ms``, ``base.stopping_time_s``,
+    ``arms.gripper_bus_watchdog_ms``)."""
+    arm = ARM_SETTLE_S + TRUTH_SLACK_S
+    jaw = gripper_bus_watchdog_s + JAW_STOP_S + TRUTH_SLACK_S
+    return {"lift": lift_link_timeout_s + LIFT_COAST_S + TRUTH_SLACK_S,
+            "lift_motor_off": lift_link_timeout_s + TRUTH_SLACK_S,
+            "base": SPARK_HEARTBEAT_TIMEOUT_S + base_stopping_time_s + TRUTH_SLACK_S,
+            "arm_left": arm, "arm_right": arm, "gripper_left": jaw, "gripper_right": jaw}
+
+
+def config_watchdog_limits(cfg: Any) -> dict[str, float]:
+    """:func:`watchdog_limits` of a loaded configuration (``yor_host.config.RobotConfig``)."""
+    return watchdog_limits(cfg.lift.link_timeout_ms / 1000.0, cfg.base.stopping_time_s,
+                           cfg.arms.gripper_bus_watchdog_ms / 1000.0)
+
+
+def stop_details(samples: Sequence[tuple[float, Any]], devices: Sequence[str]
+                 ) -> tuple[dict[str, float | None], dict[str, Any]]:
+    """From ground-truth samples ``(t since the kill, Truth)``: per device in ``devices`` the
+    time until it is at rest for good (None: still moving at the end), and what it did: the
+    base's speed at the kill and its wheels' stop, the lift's motor duty off, each arm's EE
+    travel after the kill and its drift in the 1 s after it stopped (relative to the lift top),
+    each jaw's torque and drift in the 1 s after it stopped."""
+    ts = [t for t, _ in samples]
+
+    def series(f: Any) -> list[tuple[float, float]]:
+        return [(t, float(f(x))) for t, x in samples]
+
+    def window_1s(t0: float) -> list[Any] | None:
+        """The samples from ``t0`` to ``t0 + 1 s`` (None: the watch ended earlier)."""
+        if ts[-1] < t0 + 1.0 - 0.02:
+            return None
+        return [x for t, x in samples if t0 <= t <= t0 + 1.0]
+
+    stops: dict[str, float | None] = {}
+    detail: dict[str, Any] = {"truth_samples": len(samples)}
+    if "base" in devices:
+        speed = series(lambda x: math.hypot(x.base_twist[0], x.base_twist[1]))
+        b = settle_time(speed, BASE_REST_MPS)
+        y = settle_time(series(lambda x: abs(x.base_twist[2])), BASE_REST_RADPS)
+        wheels = settle_time(series(lambda x: x.base_drive_speed_mps), BASE_REST_MPS)
+        stops["base"] = None if None in (b, y, wheels) else max(b, y, wheels)  # type: ignore
+        detail.update({"base_speed_at_kill_mps": speed[0][1],
+                       "base_peak_speed_after_kill_mps": max(v for _, v in speed),
+                       "base_wheels_at_rest_s": wheels})
+    if "lift" in devices:
+        stops["lift"] = settle_time(series(lambda x: abs(x.lift_velocity_mps)), LIFT_REST_MPS)
+        detail["lift_speed_at_kill_mps"] = abs(float(samples[0][1].lift_velocity_mps))
+        detail["lift_duty_zero_s"] = settle_time(series(lambda x: abs(x.lift_pwm_duty)), 0.0)
+        detail["lift_duty_at_end"] = float(samples[-1][1].lift_pwm_duty)
+        t_lift = stops["lift"]
+        if t_lift is not None:
+            after = [float(x.lift_height_m) for t, x in samples if t >= t_lift]
+            detail["lift_height_change_after_stop_mm"] = (max(after) - min(after)) * 1000.0
+    for side in SIDES:
+        if f"arm_{side}" in devices:
+            qd = series(lambda x, s=side: x.arm_qd_max_radps[s])
+            t_arm = settle_time(qd, ARM_REST_RADPS)
+            stops[f"arm_{side}"] = t_arm
+            detail[f"arm_{side}_qd_at_kill_radps"] = qd[0][1]
+            if t_arm is not None:
+                at_stop = next(x for t, x in samples if t >= t_arm)
+                p0 = [float(v) for v in samples[0][1].ee_lift_top[side][:3]]
+                p1 = [float(v) for v in at_stop.ee_lift_top[side][:3]]
+                detail[f"arm_{side}_ee_travel_after_kill_mm"] = math.dist(p0, p1) * 1000.0
+                w = window_1s(t_arm)
+                detail[f"arm_{side}_ee_drift_1s_mm"] = None if w is None else max(
+                    math.dist(p1, [float(v) for v in x.ee_lift_top[side][:3]]) for x in w
+                ) * 1000.0
+        if f"gripper_{side}" in devices:
+            jaw = series(lambda x, s=side: x.gripper_rad[s])
+            jaw_rate = rates(jaw)
+            t_jaw = settle_time(jaw_rate, GRIPPER_REST_RADPS)
+            stops[f"gripper_{side}"] = t_jaw
+            detail[f"gripper_{side}_jaw_speed_at_kill_radps"] = (jaw_rate[0][1] if jaw_rate
+                                                                 else None)
+            if t_jaw is not None:
+                w = window_1s(t_jaw)
+                if w is not None:
+                    j0 = float(w[0].gripper_rad[side])
+                    detail[f"gripper_{side}_jaw_drift_1s_rad"] = max(
+                        abs(float(x.gripper_rad[side]) - j0) for x in w)
+                    detail[f"gripper_{side}_torque_on_1s"] = all(
+                        bool(x.gripper_torque_on[side]) for x in w)
+                else:
+                    detail[f"gripper_{side}_jaw_drift_1s_rad"] = None
+                    detail[f"gripper_{side}_torque_on_1s"] = None
+    return stops, detail
+
+
 # Host -> device command frames: the frames that carry a setpoint, an enable or a mode.
 _PIPER_COMMAND_IDS: Final[frozenset[int]] = frozenset(
     {0x150, 0x151, 0x155, 0x156, 0x157, 0x159, 0x15A, 0x15B, 0x15C, 0x15D, 0x15E, 0x15F, 0x471})
@@ -120,26 +240,98 @@ def command_frame(bus: str, arbitration_id: int, data: bytes) -> bool:
     raise ValueError(f"command_frame: unknown bus {bus!r} (base, arm_left, arm_right)")
 
 
-def new_command_frames(before: Mapping[Any, int], after: Mapping[Any, int],
-                       baselines: Sequence[Mapping[Any, int]]) -> dict[str, int]:
-    """Per bus, the command frames seen between the ``before`` and ``after`` pattern counts
-    ((bus, arbitration ID, data) -> count) whose ID and data never occur in any baseline window
-    (each a difference of counts too): frames the runtime's own periodic traffic (e.g. an arm's
-    hold stream while DISABLED) does not explain."""
-    known = {k for b in baselines for k, n in b.items() if n > 0}
-    out: dict[str, int] = {}
-    for k, n in after.items():
-        d = n - before.get(k, 0)
-        bus = k[0]
-        out.setdefault(bus, 0)
-        if d > 0 and k not in known:
-            out[bus] += d
+def motion_frame(bus: str, arbitration_id: int, data: bytes, previous: bytes | None) -> bool:
+    """Whether a host->device frame could set something moving, given the ``previous`` payload
+    the host sent with the same ID on this bus (None: none seen). On the base every command
+    frame (:func:`command_frame`): a SPARK drives only under an enabling heartbeat, so a host
+    whose subsystems are DISABLED sends none (only empty heartbeats). On an arm a command frame
+    whose payload differs from the previous one with its ID (or with none before it): the PiPER
+    executes its newest command, so a repeat of the hold a DISABLED runtime streams moves
+    nothing, and any new target, mode, enable or disable differs."""
+    if not command_frame(bus, arbitration_id, data):
+        return False
+    return bus == "base" or previous is None or previous != data
+
+
+MOTION_FRAMES_METHOD: Final[str] = (
+    "a listening tap on each CAN bus (the simulator's socketcand channels: every frame the "
+    "runtime sends) counts the frames that could set something moving, while every subsystem "
+    "of the CURVE runtime is DISABLED: on the base every SPARK setpoint, enabling heartbeat or "
+    "write (a DISABLED runtime sends empty heartbeats only), on each arm every PiPER command "
+    "frame whose payload differs from the previous one with its ID (a DISABLED runtime repeats "
+    "one hold). Counted in the window of the unauthenticated clients' attempts, and, with the "
+    "same count, in windows as long without any client before and after (must be 0: the "
+    "runtime quiet) and while the authorized operator moves the base and the left arm (must "
+    "be > 0: the count sees a command that gets through). The lift and the grippers are "
+    "serial: for them, and for every device, ground truth in the same windows says whether "
+    "anything moved (motor duty, speeds).")
+
+
+class MotionFrames:
+    """The motion frames (:func:`motion_frame`) of a stream of frames, each with its time."""
+
+    def __init__(self) -> None:
+        self._previous: dict[tuple[str, int], bytes] = {}
+        self.times: dict[str, list[float]] = {}
+
+    def feed(self, bus: str, arbitration_id: int, data: bytes, t_s: float) -> bool:
+        key = (bus, arbitration_id)
+        moving = motion_frame(bus, arbitration_id, data, self._previous.get(key))
+        if command_frame(bus, arbitration_id, data):
+            self._previous[key] = data
+        if moving:
+            self.times.setdefault(bus, []).append(t_s)
+        return moving
+
+    def count(self, t0_s: float, t1_s: float, buses: Sequence[str] | Mapping[str, Any] = ()
+              ) -> dict[str, int]:
+        """Per bus (every one of ``buses``, and any with a motion frame): the motion frames in
+        ``[t0_s, t1_s)``."""
+        out = dict.fromkeys(buses, 0)
+        for bus, times in self.times.items():
+            out[bus] = sum(1 for t in times if t0_s <= t < t1_s)
+        return out
+
+
+def truth_motion(samples: Sequence[Any]) -> dict[str, float]:
+    """Per device, the most it moved over ground-truth samples (``Truth`` in time order): the
+    base's speed and its wheels' (m/s), the lift's |motor duty| and speed (duty + m/s: any
+    nonzero duty counts), each arm's fastest joint (rad/s), each jaw's speed (rad/s)."""
+    out: dict[str, float] = {"base": 0.0, "lift": 0.0}
+    for side in SIDES:
+        out[f"arm_{side}"] = 0.0
+        out[f"gripper_{side}"] = 0.0
+    for x in samples:
+        out["base"] = max(out["base"], math.hypot(x.base_twist[0], x.base_twist[1]),
+                          float(x.base_drive_speed_mps))
+        out["lift"] = max(out["lift"], abs(float(x.lift_pwm_duty)) + abs(float(
+            x.lift_velocity_mps)))
+        for side in SIDES:
+            out[f"arm_{side}"] = max(out[f"arm_{side}"], float(x.arm_qd_max_radps[side]))
+    for a, b in itertools.pairwise(samples):
+        dt = float(b.t_s) - float(a.t_s)
+        if dt > 0:
+            for side in SIDES:
+                v = abs(float(b.gripper_rad[side]) - float(a.gripper_rad[side])) / dt
+                out[f"gripper_{side}"] = max(out[f"gripper_{side}"], v)
     return out
 
 
-def window(before: Mapping[Any, int], after: Mapping[Any, int]) -> dict[Any, int]:
-    """The counts between two snapshots."""
-    return {k: n - before.get(k, 0) for k, n in after.items() if n - before.get(k, 0) > 0}
+MOVED_ABOVE: Final[dict[str, float]] = {
+    "base": BASE_REST_MPS, "lift": LIFT_REST_MPS, "arm_left": 0.05, "arm_right": 0.05,
+    "gripper_left": GRIPPER_REST_RADPS, "gripper_right": GRIPPER_REST_RADPS}
+"""Above these :func:`truth_motion` figures a device moved (the arms: the supervisor's own
+``MOVING_RADPS``)."""
+
+
+def moved(motion: Mapping[str, float]) -> list[str]:
+    """The devices of a :func:`truth_motion` result that moved."""
+    return [d for d, v in motion.items() if v > MOVED_ABOVE[d]]
+
+
+CLIENT_KILL_DEVICES: Final[tuple[str, ...]] = ("base", "lift", "arm_left")
+SUPERVISE_KILL_DEVICES: Final[tuple[str, ...]] = ("lift", "base", "arm_left", "arm_right",
+                                                  "gripper_left", "gripper_right")
 
 
 @dataclass(frozen=True)
@@ -151,7 +343,8 @@ class Tolerances:
     ee_error_mm: float = 10.0
     lease_timeout_s: float = 0.5
     stop_s: float = 1.0  # each subsystem's stop (the base from 0.25 m/s at 1 m/s^2) plus truth
-    device_watchdog_s: float = 1.0  # the slowest device watchdog (lift 250 ms) plus its stop
+    watchdog_s: Mapping[str, float] = field(default_factory=watchdog_limits)
+    """Per device, the stop its own watchdog allows after ``yor supervise`` is killed."""
 
 
 def check_result(r: dict[str, Any], tol: Tolerances = Tolerances()) -> list[str]:
@@ -176,27 +369,80 @@ def check_result(r: dict[str, Any], tol: Tolerances = Tolerances()) -> list[str]
         if r.get(key) is not True:
             p.append(f"{key} = {r.get(key)}" + (f" ({r.get(key[:-9] + 'reason', '')})"
                                                  if key == "nav_reached_goal" else ""))
-    for key, lim in (("client_killed_to_stop_s", tol.lease_timeout_s + tol.stop_s),
-                     ("supervise_killed_to_stop_s", tol.device_watchdog_s)):
-        stops = r.get(key)
-        if not isinstance(stops, dict) or not stops:
-            p.append(f"{key}: not measured")
-            continue
-        for dev, v in stops.items():
-            if not isinstance(v, (int, float)) or not v <= lim:
-                p.append(f"{key}.{dev} = {v} (limit {lim:g})")
+    p += _kill_problems(r, tol)
     if r.get("unauthenticated_frames_on_bus") != 0:
         p.append(f"unauthenticated_frames_on_bus = {r.get('unauthenticated_frames_on_bus')} "
                  "(must be 0)")
     if r.get("unauthenticated_refused") is not True:
         p.append("unauthenticated client not refused")
+    p += _unauthenticated_problems(r.get("unauthenticated") or {})
+    return p
+
+
+def _unauthenticated_problems(u: Mapping[str, Any]) -> list[str]:
+    """The measurement of ``unauthenticated_frames_on_bus`` itself: quiet baselines, nothing
+    moved on ground truth, and a positive control that the count saw."""
+    p: list[str] = []
+    for when, counts in (u.get("baseline_motion_frames_by_bus") or {}).items():
+        if any(counts.values()):
+            p.append(f"unauthenticated: the runtime was not quiet {when} the attempts "
+                     f"(motion frames {counts}): the count proves nothing")
+    for when, devices in (u.get("moved_on_truth") or {}).items():
+        if devices:
+            p.append(f"unauthenticated: moved on ground truth {when} the attempts: "
+                     f"{', '.join(devices)}")
+    control = u.get("authorized_control_motion_frames_by_bus")
+    if not isinstance(control, dict) or not sum(control.values()):
+        p.append(f"unauthenticated: the authorized operator's control counted {control} "
+                 "motion frames (must be > 0: else the count could not see a command)")
+    return p
+
+
+def _kill_problems(r: dict[str, Any], tol: Tolerances) -> list[str]:
+    p: list[str] = []
+    client_limit = tol.lease_timeout_s + tol.stop_s
+    for key, devices, limits in (
+            ("client_killed_to_stop_s", CLIENT_KILL_DEVICES,
+             dict.fromkeys(CLIENT_KILL_DEVICES, client_limit)),
+            ("supervise_killed_to_stop_s", SUPERVISE_KILL_DEVICES, tol.watchdog_s)):
+        stops = r.get(key)
+        if not isinstance(stops, dict) or not stops:
+            p.append(f"{key}: not measured")
+            continue
+        for dev in devices:
+            if dev not in stops:
+                p.append(f"{key}.{dev}: not measured (not moving at the kill)")
+                continue
+            v, lim = stops[dev], limits[dev]
+            if not isinstance(v, (int, float)) or not v <= lim:
+                p.append(f"{key}.{dev} = {v} (limit {lim:g})")
+    stops = r.get("supervise_killed_to_stop_s")
+    if not isinstance(stops, dict) or not stops:
+        return p
+    k = r.get("supervise_kill") or {}
+
+    def over(name: str, lim: float) -> None:
+        v = k.get(name)
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not v <= lim:
+            p.append(f"supervise_kill.{name} = {v} (limit {lim:g})")
+
+    if "lift" in stops:
+        over("lift_duty_zero_s", tol.watchdog_s["lift_motor_off"])
+    for side in SIDES:
+        if f"arm_{side}" in stops:
+            over(f"arm_{side}_ee_drift_1s_mm", ARM_DRIFT_1S_MM)
+        if f"gripper_{side}" in stops:
+            over(f"gripper_{side}_jaw_drift_1s_rad", JAW_DRIFT_1S_RAD)
+            if k.get(f"gripper_{side}_torque_on_1s") is not True:
+                p.append(f"supervise_kill.gripper_{side}_torque_on_1s = "
+                         f"{k.get(f'gripper_{side}_torque_on_1s')} (the servo must keep its "
+                         "torque and hold)")
     return p
 
 
 def check_processes(r: dict[str, Any], tol: Tolerances = Tolerances()) -> list[str]:
     """The problems with the kill -9 rows only (``yor faults --processes``)."""
-    return [p for p in check_result(r, tol)
-            if p.startswith(("client_killed_to_stop_s", "supervise_killed_to_stop_s"))]
+    return _kill_problems(r, tol)
 
 
 def map_from_world(goal: Sequence[float], base_map: Sequence[float],
@@ -310,14 +556,25 @@ def remote_lines(d: dict[str, Any]) -> list[str]:
                  f"{_fmt(g.get('box_slip_mm'), ' mm')})")
     nav = "reached" if d.get("nav_reached_goal") else f"NOT reached ({d.get('nav_reason')})"
     lines.append(f"navigate_to around {NAV_OBSTACLE}: {nav}")
+    lease = d.get("lease_timeout_s") or 0.5
+    limits = {"client_killed_to_stop_s": dict.fromkeys(CLIENT_KILL_DEVICES, lease + 1.0),
+              "supervise_killed_to_stop_s": {**watchdog_limits(), **(
+                  (d.get("supervise_kill") or {}).get("limits_s") or {})}}
     for key, what in (("client_killed_to_stop_s", "kill -9 of the client: stopped after"),
                       ("supervise_killed_to_stop_s", "kill -9 of yor supervise: stopped after")):
         stops = d.get(key) or {}
-        lines.append(f"{what} " + (", ".join(f"{k} {_fmt(v, ' s')}" for k, v in stops.items())
-                                   or "not measured"))
+        lines.append(f"{what} " + (", ".join(
+            f"{k} {_fmt(v, ' s')}" + (f" (limit {limits[key][k]:.2f} s)" if k in limits[key]
+                                      else "") for k, v in stops.items()) or "not measured"))
+    u = d.get("unauthenticated") or {}
+    base_lines = u.get("baseline_motion_frames_by_bus") or {}
+    control = u.get("authorized_control_motion_frames_by_bus")
+    quiet = ", ".join(f"{k} {sum(v.values())}" for k, v in base_lines.items()) or "not measured"
+    seen = "not measured" if not isinstance(control, dict) else str(sum(control.values()))
     lines.append(f"unauthenticated clients (127.0.0.2, CURVE): refused "
-                 f"{_fmt(d.get('unauthenticated_refused'))}, command frames on the buses "
-                 f"{_fmt(d.get('unauthenticated_frames_on_bus'))}")
+                 f"{_fmt(d.get('unauthenticated_refused'))}, motion frames on the buses "
+                 f"{_fmt(d.get('unauthenticated_frames_on_bus'))} (the same count without a "
+                 f"client: {quiet}; the authorized operator's commands: {seen})")
     lines.append(f"wall time {_fmt(d.get('wall_time_s'), ' s')}"
                  + (f"; working directory {d['workdir']}" if d.get("workdir") else ""))
     for e in d.get("errors") or []:
@@ -346,27 +603,36 @@ PROCESS_FAULTS: Final[dict[str, str]] = {
 }
 
 
-def process_rows(r: RemoteResult) -> list[Any]:
-    """The kill -9 rows of the fault matrix (:class:`hil_sim.fault_matrix.Row`, one trial each)
-    from a run's measurements."""
+def process_rows(r: RemoteResult, tol: Tolerances | None = None) -> list[Any]:
+    """The kill -9 rows of the fault matrix (:class:`hil_sim.fault_matrix.Row`, one trial each,
+    one row per device) from a run's measurements; a device over its limit (``tol``: the
+    lease timeout plus its stop, or its own watchdog's), holding badly or not measured has the
+    problem as its trial's error."""
     from hil_sim.fault_matrix import Row, Trial
 
+    if tol is None:  # the limits the run measured against (its configuration's)
+        tol = Tolerances(lease_timeout_s=r.lease_timeout_s or 0.5, watchdog_s={
+            **watchdog_limits(), **(r.supervise_kill.get("limits_s") or {})})
+    problems = _kill_problems(r.to_dict(), tol)
     rows = []
-    for fault, stops, detail in (
-            ("client_killed", r.client_killed_to_stop_s, r.client_kill),
-            ("supervise_killed", r.supervise_killed_to_stop_s, r.supervise_kill)):
+    for fault, stops, detail, devices, prefixes in (
+            ("client_killed", r.client_killed_to_stop_s, r.client_kill, CLIENT_KILL_DEVICES,
+             ("client_killed_to_stop_s",)),
+            ("supervise_killed", r.supervise_killed_to_stop_s, r.supervise_kill,
+             SUPERVISE_KILL_DEVICES, ("supervise_killed_to_stop_s", "supervise_kill."))):
         if not stops:
             step = {"client_killed": "client_kill", "supervise_killed": "supervise_kill"}[fault]
             err = next((e for e in r.errors if e.startswith(step)), "; ".join(r.errors))
             rows.append(Row(fault, "-", PROCESS_FAULTS[fault],
                             [Trial(fault, 0, error=err or "not measured")]))
             continue
-        for dev, t in stops.items():
+        for dev in devices:
+            t = stops.get(dev)
             trial = Trial(fault, 0, stopped_s=t, recovered=bool(detail.get("recovered")),
                           motor_off_s=detail.get("lift_duty_zero_s") if dev == "lift" else None)
-            if t is None:
-                trial.error = f"{dev} not stopped within {STOP_WATCH_S:g} s"
+            mine = [q for q in problems if q.startswith(prefixes) and dev in q]
+            if t is None and dev in stops:
+                mine.insert(0, f"{dev} not stopped within {STOP_WATCH_S:g} s")
+            trial.error = "; ".join(mine)
             rows.append(Row(fault, dev, PROCESS_FAULTS[fault], [trial]))
     return rows
-
-

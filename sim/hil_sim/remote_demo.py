@@ -22,10 +22,16 @@ The order, chosen so it works physically (the box is on the table in front of th
 5. ``kill -9`` of a client process while it drives the base, moves the lift and an arm
    (``client_killed_to_stop_s`` per device, on ground truth);
 6. ``kill -9`` of ``yor supervise`` while everything moves: each device's own watchdog stops it
-   (``supervise_killed_to_stop_s`` per device);
-7. a second ``yor supervise`` bound to 127.0.0.2 with CURVE: clients without an authorized key
-   try to enable and command it (``unauthenticated_frames_on_bus``; see :func:`command_frame`
-   for what is counted).
+   (``supervise_killed_to_stop_s`` per device, each against its own limit:
+   :func:`hil_sim.remote_checks.watchdog_limits`). The killed client
+   (:func:`hil_sim.remote_procs.mover_main`) keeps the lift and base moving and sets the arms and
+   jaws moving on a word from here; the kill is sent when ground truth shows every device moving
+   at once (a device that is not is reported as not measured);
+7. a second ``yor supervise`` bound to 127.0.0.2 with CURVE, every subsystem DISABLED: clients
+   without an authorized key try every request (``unauthenticated_frames_on_bus``: the motion
+   frames of :class:`hil_sim.remote_checks.MotionFrames` on a tap of the CAN buses, against
+   baselines as long without a client and a positive control by the authorized operator; the
+   method is in the result's ``unauthenticated.method``).
 """
 
 from __future__ import annotations
@@ -48,23 +54,26 @@ from typing import Any, Final
 import numpy as np
 
 from hil_sim.remote_checks import (
+    MOTION_FRAMES_METHOD,
     NAV_OBSTACLE,
     SIDES,
+    SPARK_HEARTBEAT_TIMEOUT_S,
     STOP_WATCH_S,
     RemoteResult,
     Tolerances,
     check_processes,
     check_result,
     command_frame,
+    config_watchdog_limits,
     free_ports,
     map_from_world,
-    new_command_frames,
+    moved,
     process_rows,
-    rates,
     remote_lines,
     roomier_direction,
     settle_time,
-    window,
+    stop_details,
+    truth_motion,
     write_config_dir,
 )
 from hil_sim.remote_procs import (
@@ -100,12 +109,7 @@ DEMO_LEASE_S: Final[float] = 5.0
 KILL_SPEED_MPS: Final[float] = 0.15  # the base's speed when a process is killed
 SEND_RETRY_S: Final[float] = 15.0
 ENABLE_TIMEOUT_S: Final[float] = 60.0  # the base's verification is retried every 5 s
-# At rest / holding, on ground truth.
-BASE_REST_MPS: Final[float] = 0.01
-BASE_REST_RADPS: Final[float] = 0.02
-LIFT_REST_MPS: Final[float] = 0.0005
-ARM_REST_RADPS: Final[float] = 0.02
-GRIPPER_REST_RADPS: Final[float] = 0.02
+KILL_JAW_RAD: Final[tuple[float, float]] = (0.1, 1.0)  # the jaws between these at the kill
 
 # -- the demo -------------------------------------------------------------------------------------
 class RemoteDemo:
@@ -219,7 +223,8 @@ class RemoteDemo:
         finally:
             r.wall_time_s = time.monotonic() - t0
             self.close()
-        tol = Tolerances(lease_timeout_s=self.cfg.api.lease_timeout_s)
+        tol = Tolerances(lease_timeout_s=self.cfg.api.lease_timeout_s,
+                         watchdog_s=config_watchdog_limits(self.cfg))
         r.problems = (check_processes(r.to_dict(), tol) if processes_only
                       else check_result(r.to_dict(), tol))
         return r
@@ -381,7 +386,15 @@ class RemoteDemo:
         from hil_sim import grip_demo as gd
 
         assert self.truth is not None
-        tr = self.truth.next()
+        # The simulated world's lift follows the lift plant: at rest there before the box is
+        # located relative to the lift top (a loaded machine may run the world late).
+        end = time.monotonic() + 10.0
+        while True:
+            z0 = world_t_lift_top(self.truth.next())[2, 3]
+            time.sleep(0.3)
+            tr = self.truth.next()
+            if abs(world_t_lift_top(tr)[2, 3] - z0) < 0.0005 or time.monotonic() > end:
+                break
         w_lt = world_t_lift_top(tr)
         box_lt = np.linalg.inv(w_lt) @ np.array([*tr.box_pos_m, 1.0])
         self.say(f"box at {np.round(tr.box_pos_m, 3).tolist()} in the world, "
@@ -436,7 +449,12 @@ class RemoteDemo:
         closed = {s: float(tr.gripper_rad[s]) for s in SIDES}
         up = targets(gd.LIFT_HEIGHT_M)
         send(up)
-        time.sleep(2.0)
+        # Raised (measured by the runtime; the box's weight may keep an arm a few mm short, so
+        # the hold below judges the grip), enabled again and sent again after a dropout.
+        with contextlib.suppress(RemoteDemoError):
+            self._wait(c, at(up, 5.0), 15.0, "both arms raised with the box", need=arms_need,
+                       resend=again)
+        time.sleep(0.5)
 
         def rel(t: Any) -> float:
             return float(t.box_pos_m[2]) - 0.5 * sum(float(t.ee_world[s][2]) for s in SIDES)
@@ -484,14 +502,21 @@ class RemoteDemo:
         o0 = self._base(c).odom
         from yor_client.errors import RefusedError
 
-        how = "move_to"
+        how = "move_to (odom)"
+        # The paper's position controller without the planner, 1 m along the base's -x: in the
+        # odometry frame, so the same goal can be sent again after a dropout ended it.
+        gx = o0.x_m - DRIVE_M * math.cos(o0.yaw_rad)
+        gy = o0.y_m - DRIVE_M * math.sin(o0.yaw_rad)
+
+        def go() -> None:
+            self._send(c, "base_move_to", gx, gy, o0.yaw_rad, "odom")
+
         try:
-            # The paper's position controller without the planner: a delta in the base frame.
-            self._send(c, "base_move_to", -DRIVE_M, 0.0, 0.0, "base")
+            go()
             self.say(f"base: move_to {DRIVE_M:g} m straight back (away from the table)")
             self._wait(c, lambda s: s.nav is not None and s.nav.mode == "move_to"
-                       and s.nav.status == "arrived", 40.0, "the base's move_to arrived",
-                       need=("base",))
+                       and s.nav.status == "reached", 60.0, "the base's move_to reached",
+                       need=("base",), resend=go)
         except RefusedError as e:
             how = f"base velocity on odometry (move_to refused: {e})"
             self.say(f"base: drive {DRIVE_M:g} m straight back by odometry ({e})")
@@ -570,16 +595,29 @@ class RemoteDemo:
         closest = math.inf
         statuses: list[str] = []
         t_end = time.monotonic() + NAV_TIMEOUT_S
+        taken = False  # the goal sent last seen in progress (not idle)
         with self.truth.record() as path:
             while True:
                 self._check()
                 st = c.state()
                 status = st.nav.status if st.nav is not None else "absent"
+                if st.nav is not None and st.nav.mode != "navigate_to" and status != "idle":
+                    status = f"{status} ({st.nav.mode or 'no goal'})"  # the drive's, not ours
+                taken = taken or status in ("planning", "driving", "reached", "failed")
                 if not statuses or statuses[-1] != status:
                     statuses.append(status)
                     self.say(f"navigation: {status} {st.nav.message if st.nav else ''}")
-                if status in ("arrived", "no_path") or time.monotonic() > t_end:
+                if status in ("reached", "failed") or time.monotonic() > t_end:
                     break
+                if st.subsystems["base"].state != "enabled" or (taken and status == "idle"):
+                    # The goal ended without arriving (the base latched a fault meanwhile, on a
+                    # loaded machine): enabled again, the same goal sent again.
+                    why = (st.nav.message if st.nav else "") or st.subsystems["base"].latched
+                    self.say(f"navigation: the goal ended ({why}); sending it again")
+                    self.result.recoveries.append(f"navigate_to: sent again ({why})")
+                    self.enable_all(c, ["base"])
+                    self._send(c, "navigate_to", mx, my, myaw)
+                    taken = False
                 time.sleep(0.1)
         for _, t in path:
             closest = min(closest, math.hypot(float(t.base_pose[0]) - px,
@@ -588,7 +626,7 @@ class RemoteDemo:
         pos_err = math.hypot(end[0] - gx, end[1] - gy)
         yaw_err = abs(math.remainder(end[2] - gyaw, math.tau))
         pos_tol = NAV_POSITION_TOLERANCE_M
-        reached = (statuses[-1] == "arrived" and pos_err <= pos_tol
+        reached = (statuses[-1] == "reached" and pos_err <= pos_tol
                    and yaw_err <= NAV_YAW_TOLERANCE_RAD)
         r.nav_reached_goal = reached
         r.nav.update({"statuses": statuses, "end_pose": end, "position_error_m": pos_err,
@@ -603,46 +641,130 @@ class RemoteDemo:
                  f"{closest:.2f} m from {NAV_OBSTACLE}'s centre at the closest")
 
     # -- kills -----------------------------------------------------------------------------------
-    def _mover(self, name: str, subsystems: list[str], commands: list[list[Any]]
-               ) -> list[str]:
-        """Start the client that is killed; the subsystems it set moving (a refused command,
-        e.g. the lift after a dropout cost its homing, is reported and left out)."""
-        spec = {"ports": self.ports, "subsystems": subsystems, "commands": commands,
-                "lease_timeout_s": self.cfg.api.lease_timeout_s}
+    def _mover(self, name: str, subsystems: list[str], spec: dict[str, Any]) -> list[str]:
+        """Start the client that is killed (:func:`hil_sim.remote_procs.mover_main`); the
+        devices whose start commands it got accepted (refusals are reported)."""
+        spec = {"ports": self.ports, "subsystems": subsystems,
+                "lease_timeout_s": self.cfg.api.lease_timeout_s, **spec}
         p = self.procs.start(name, [sys.executable, "-c", "from hil_sim.remote_procs import "
                                     "mover_main; mover_main()", json.dumps(spec)], self.env,
-                             stdout_pipe=True)
-        line = _read_line(p, 30.0, f"the client `{name}` to command")
-        ev = json.loads(line)
-        if ev.get("event") != "commanded":
+                             stdout_pipe=True, stdin_pipe=True)
+        ev = self._mover_event(name, p, "commanded")
+        if not ev.get("accepted"):
+            raise RemoteDemoError(f"{name}: every command refused: {ev.get('refused')}")
+        return list(dict.fromkeys(ev["accepted"]))
+
+    def _mover_event(self, name: str, p: Any, want: str) -> dict[str, Any]:
+        line = _read_line(p, 30.0, f"the client `{name}` to answer")
+        ev: dict[str, Any] = json.loads(line)
+        if ev.get("event") != want:
             raise RemoteDemoError(f"{name}: unexpected {line!r}")
         for text in ev.get("refused", []):
             self.say(f"{name}: refused: {text}")
-        if not ev.get("accepted"):
-            raise RemoteDemoError(f"{name}: every command refused: {ev.get('refused')}")
-        return [d for d in dict.fromkeys(ev["accepted"]) if not d.startswith("gripper")]
+        if ev.get("recoveries"):
+            self.result.recoveries.append(f"{name}: {ev['recoveries']} recoveries (reset and "
+                                          "enable of its subsystems)")
+        return ev
 
-    def _motion_commands(self, tr: Any, both_arms: bool, variant: int) -> list[list[Any]]:
-        """The base along its body x (the way with more room), the lift 12 cm up or down, arm
-        EE targets in front (``variant`` 0 or 1: two different ones, so an arm that holds the
-        first moves again)."""
+    def _tell(self, name: str, word: str) -> dict[str, Any]:
+        p = self.procs.procs[name]
+        assert p.stdin is not None
+        p.stdin.write(word + "\n")
+        p.stdin.flush()
+        return self._mover_event(name, p, "went" if word == "go" else "rested")
+
+    def _kill_spec(self, tr: Any, sides: Sequence[str], grippers: bool) -> dict[str, Any]:
+        """What the killed client commands (:func:`hil_sim.remote_procs.mover_main`): the lift
+        to the farther end of its operating range (moving throughout), the base along its body x
+        the way with more room (the direction alternating from one attempt to the next, at rest
+        in between), the arms between two EE targets in front of them, the jaws between open
+        and closed."""
         h = float(tr.lift_height_m) + self.cfg.lift.shoulder_height_min_m
-        lift_to = h - 0.12 if h - 0.12 > self.cfg.lift.operating_height_min_m + 0.05 else h + 0.12
+        lo = self.cfg.lift.operating_height_min_m + 0.05
+        hi = self.cfg.lift.operating_height_max_m - 0.05
+        lift_to = lo if h - lo > hi - h else hi
         sign = roomier_direction([float(v) for v in tr.base_pose])
-        cmds: list[list[Any]] = [["base_velocity", sign * KILL_SPEED_MPS, 0.0, 0.0],
-                                 ["lift_height", lift_to]]
-        for s in (SIDES if both_arms else ("left",)):
+        toggles: list[list[list[Any]]] = []
+        for s in sides:
             sy = 1.0 if s == "left" else -1.0
-            pos = [0.30, sy * 0.20, -0.05] if variant == 0 else [0.25, sy * 0.30, 0.05]
-            cmds.append(["arm_pose", s, pos, quat_down(s)])
-        return cmds
+            toggles.append([["arm_pose", s, [0.30, sy * 0.20, -0.05], quat_down(s)],
+                            ["arm_pose", s, [0.24, sy * 0.28, -0.05], quat_down(s)]])
+        if grippers:
+            for s in SIDES:
+                toggles.append([["gripper", s, KILL_JAW_RAD[0], 300.0],
+                                ["gripper", s, KILL_JAW_RAD[1], 300.0]])
+        return {"standing": [["lift_height", lift_to]], "toggles": toggles,
+                "on_go": [[["base_velocity", sign * KILL_SPEED_MPS, 0.0, 0.0]],
+                          [["base_velocity", -sign * KILL_SPEED_MPS, 0.0, 0.0]]],
+                "on_rest": [["base_velocity", 0.0, 0.0, 0.0]]}
 
-    def _moving(self, tr: Any, devices: Sequence[str]) -> bool:
-        return all(
-            (math.hypot(float(tr.base_twist[0]), float(tr.base_twist[1])) > 0.08) if d == "base"
-            else (abs(float(tr.lift_pwm_duty)) > 0.05) if d == "lift"
-            else float(tr.arm_qd_max_radps[d.removeprefix("arm_")]) > 0.1
-            for d in devices)
+    def _moving_now(self, devices: Sequence[str]) -> list[str]:
+        """The devices among ``devices`` moving on the two newest ground-truth samples."""
+        assert self.truth is not None
+        prev, tr = self.truth.pair()
+        dt = float(tr.t_s) - float(prev.t_s)
+        out = []
+        for d in devices:
+            if d == "base":
+                moving = math.hypot(float(tr.base_twist[0]), float(tr.base_twist[1])) > 0.05
+            elif d == "lift":
+                moving = abs(float(tr.lift_velocity_mps)) > 0.005
+            elif d.startswith("arm_"):
+                moving = float(tr.arm_qd_max_radps[d.removeprefix("arm_")]) > 0.3
+            else:
+                s = d.removeprefix("gripper_")
+                moving = dt > 0 and abs(float(tr.gripper_rad[s]) - float(prev.gripper_rad[s])
+                                        ) / dt > 0.1
+            if moving:
+                out.append(d)
+        return out
+
+    def _kill_when_moving(self, mover: str, victim: str, devices: list[str],
+                          rounds: int = 4) -> tuple[float, list[str]]:
+        """Tell the mover to go (arms and jaws to their other targets, the base driving) until
+        every device in ``devices`` moves on ground truth at once, then ``kill -9`` ``victim``
+        at once; after ``rounds`` attempts kill with those that do move (the others reported)."""
+        arms = [d for d in devices if d.startswith("arm_")]
+        best: list[str] = []
+        for attempt in range(rounds):
+            self._check_sim_only()
+            # The arms at rest first, so the go starts a motion.
+            with contextlib.suppress(RemoteDemoError):
+                until(lambda: not self._moving_now(arms), 4.0, "the arms at rest",
+                      check=self._check_sim_only)
+            ev = self._tell(mover, "go")
+            end = time.monotonic() + 2.0
+            while time.monotonic() < end:
+                now = self._moving_now(devices)
+                if len(now) > len(best):
+                    best = now
+                if len(now) == len(devices):
+                    t = self.procs.kill9(victim)
+                    self.say(f"killed `{victim}` with {', '.join(devices)} moving (attempt "
+                             f"{attempt + 1})")
+                    return t, devices
+                time.sleep(0.005)
+            self.say(f"attempt {attempt + 1}: not all moving at once (at most "
+                     f"{', '.join(best) or 'none'}; accepted {ev.get('accepted')})")
+            self._tell(mover, "rest")
+            time.sleep(0.5)
+        if not best:
+            raise RemoteDemoError(f"none of {', '.join(devices)} moving on ground truth")
+        # A last go: killed when the most devices move at once (within 2 s).
+        self._tell(mover, "go")
+        end = time.monotonic() + 2.0
+        last: list[str] = []
+        while time.monotonic() < end:
+            last = self._moving_now(devices)
+            if len(last) >= len(best):
+                break
+            time.sleep(0.005)
+        t = self.procs.kill9(victim)
+        missing = sorted(set(devices) - set(last))
+        self.say(f"killed `{victim}`; not moving at the kill: {', '.join(missing)}")
+        self.result.errors.append(f"{victim} killed: not moving at the kill (not measured): "
+                                  + ", ".join(missing))
+        return t, last
 
     def _prepare(self, subsystems: Sequence[str]) -> None:
         """Every subsystem the killed client will command enabled (reset where a dropout
@@ -653,96 +775,34 @@ class RemoteDemo:
             op.state(timeout_s=5.0)
             self.enable_all(op, subsystems)
 
-    def _await_motion(self, devices: list[str], timeout_s: float = 10.0) -> list[str]:
-        """Wait until every commanded device moves on ground truth; after ``timeout_s`` go on
-        with those that do (the others are reported as not moving at the kill)."""
-        assert self.truth is not None
-        end = time.monotonic() + timeout_s
-        while True:
-            self._check()
-            tr = self.truth.latest()
-            if self._moving(tr, devices):
-                return devices
-            if time.monotonic() > end:
-                now = [d for d in devices if self._moving(tr, [d])]
-                if not now:
-                    raise RemoteDemoError(f"none of {', '.join(devices)} moving on ground truth "
-                                          f"after {timeout_s:g} s")
-                self.say(f"not moving at the kill: {', '.join(set(devices) - set(now))}")
-                self.result.errors.append("not moving at the kill (not measured): "
-                                          + ", ".join(sorted(set(devices) - set(now))))
-                return now
-            time.sleep(0.01)
-
-    def _watch_stops(self, t_kill: float, devices: Sequence[str], grippers: bool
+    def _watch_stops(self, t_kill: float, devices: Sequence[str]
                      ) -> tuple[dict[str, float | None], dict[str, Any]]:
-        arms = [d.removeprefix("arm_") for d in devices if d.startswith("arm_")]
+        """Ground truth for ``STOP_WATCH_S`` after the kill: per device the time from the kill
+        until it is at rest for good, and what it did (see :func:`stop_details`)."""
         assert self.truth is not None
         with self.truth.record() as w:
             time.sleep(STOP_WATCH_S)
         if len(w) < 10:
             raise RemoteDemoError(f"only {len(w)} ground-truth samples after the kill")
-        ts = [t - t_kill for t, _ in w]
-
-        def series(f: Callable[[Any], float]) -> list[tuple[float, float]]:
-            return [(t, f(x)) for t, (_, x) in zip(ts, w, strict=True)]
-
-        base = series(lambda x: math.hypot(float(x.base_twist[0]), float(x.base_twist[1])))
-        yaw = series(lambda x: abs(float(x.base_twist[2])))
-        lift_h = series(lambda x: float(x.lift_height_m))
-        lift_v = series(lambda x: abs(float(x.lift_velocity_mps)))
-        stops: dict[str, float | None] = {}
-        b, y = settle_time(base, BASE_REST_MPS), settle_time(yaw, BASE_REST_RADPS)
-        if "base" in devices:
-            stops["base"] = None if b is None or y is None else max(b, y)
-        if "lift" in devices:
-            stops["lift"] = settle_time(lift_v, LIFT_REST_MPS)
-        duty = series(lambda x: abs(float(x.lift_pwm_duty)))
-        detail: dict[str, Any] = {
-            "base_speed_at_kill_mps": base[0][1], "base_peak_speed_after_kill_mps":
-                max(v for _, v in base), "lift_duty_at_end": float(w[-1][1].lift_pwm_duty),
-            "lift_height_change_after_stop_mm": None,
-            "lift_duty_zero_s": settle_time(duty, 0.0)}
-        if stops.get("lift") is not None:
-            after = [h for t, h in lift_h if t >= stops["lift"]]  # type: ignore[operator]
-            detail["lift_height_change_after_stop_mm"] = (max(after) - min(after)) * 1000.0
-        for s in arms:
-            qd = series(functools.partial(_arm_qd, side=s))
-            t_arm = settle_time(qd, ARM_REST_RADPS)
-            stops[f"arm_{s}"] = t_arm
-            if t_arm is not None:
-                poses = [np.asarray(x.ee_lift_top[s][:3]) for t, (_, x) in zip(ts, w, strict=True)
-                         if t >= t_arm]
-                detail[f"arm_{s}_ee_drift_after_stop_mm"] = max(
-                    float(np.linalg.norm(p - poses[0])) for p in poses) * 1000.0
-            detail[f"arm_{s}_qd_at_kill_radps"] = qd[0][1]
-        if grippers:
-            for s in SIDES:
-                g = series(functools.partial(_jaw, side=s))
-                jaw_rate = rates(g)
-                stops[f"gripper_{s}"] = settle_time(jaw_rate, GRIPPER_REST_RADPS)
-                detail[f"gripper_{s}_jaw_speed_at_kill_radps"] = (jaw_rate[0][1] if jaw_rate
-                                                                  else None)
-                detail[f"gripper_{s}_torque_on_at_end"] = bool(w[-1][1].gripper_torque_on[s])
-        detail["truth_samples"] = len(w)
-        return stops, detail
+        return stop_details([(t - t_kill, x) for t, x in w], devices)
 
     def step_kill_client(self) -> None:
         assert self.truth is not None
         tr = self.truth.next()
-        cmds = self._motion_commands(tr, both_arms=False, variant=0)
+        wanted = ["base", "lift", "arm_left"]
+        spec = self._kill_spec(tr, ["left"], grippers=False)
         self.say("kill -9 of a client while it drives the base, the lift and the left arm")
-        self._prepare(["base", "lift", "arm_left"])
+        self._prepare(wanted)
         try:
-            moving = self._mover("mover", ["base", "lift", "arm_left"], cmds)
-            moving = self._await_motion(moving)
+            self._mover("mover", wanted, spec)
+            t_kill, moving = self._kill_when_moving("mover", "mover", wanted)
         finally:  # not killed yet: stopped (its lease must not outlive this step)
             if "mover" not in self.procs.killed:
-                t_kill = self.procs.kill9("mover")
-        stops, detail = self._watch_stops(t_kill, moving, grippers=False)
+                self.procs.stop("mover")
+        stops, detail = self._watch_stops(t_kill, moving)
         self._check()
         self.result.client_killed_to_stop_s = stops
-        self.result.client_kill = {**self.result.client_kill, **detail, "commands": cmds,
+        self.result.client_kill = {**self.result.client_kill, **detail, "commands": spec,
                                    "lease_timeout_s": self.cfg.api.lease_timeout_s}
         self.say("client killed: stopped after " + ", ".join(
             f"{k} {'-' if v is None else f'{v:.3f} s'}" for k, v in stops.items())
@@ -751,35 +811,39 @@ class RemoteDemo:
     def step_kill_supervise(self) -> None:
         assert self.truth is not None
         tr = self.truth.next()
-        cmds = self._motion_commands(tr, both_arms=True, variant=1)
-        g0 = {s: float(tr.gripper_rad[s]) for s in SIDES}
-        for s in SIDES:  # jaws from wherever they are to the other end: moving at the kill
-            cmds.append(["gripper", s, 0.0 if g0[s] > 0.2 else 0.4, 300.0])
+        spec = self._kill_spec(tr, SIDES, grippers=True)
         self.say("kill -9 of `yor supervise` with the base, the lift, both arms and both "
                  "grippers moving")
         self._prepare(SUPERVISED)
         try:
-            moving = self._mover("mover2", [*SUPERVISED], cmds)
+            self._mover("mover2", [*SUPERVISED], spec)
+            # The subsystems the killed client held were stopped, not faulted: commanded again.
+            self.result.client_kill["recovered"] = True
+            t_kill, moving = self._kill_when_moving("mover2", "supervise", [*SUPERVISED])
         except BaseException:
             self.procs.stop("mover2")
             raise
-        # The subsystems the killed client held were stopped, not faulted: commanded again.
-        self.result.client_kill["recovered"] = True
-        moving = self._await_motion(moving)
-        t_kill = self.procs.kill9("supervise")
-        stops, detail = self._watch_stops(t_kill, moving, grippers=True)
+        stops, detail = self._watch_stops(t_kill, moving)
         self.procs.stop("mover2")
         self.procs.check("sim")
+        limits = config_watchdog_limits(self.cfg)
         self.result.supervise_killed_to_stop_s = stops
         self.result.supervise_kill = {
-            **self.result.supervise_kill, **detail, "commands": cmds,
-            "watchdogs": {"lift": f"link timeout {self.cfg.lift.link_timeout_ms} ms (firmware)",
-                          "base": "SPARK CAN heartbeat (about 100 ms)",
-                          "arms": "none: the PiPER executes its last MIT command",
+            **self.result.supervise_kill, **detail, "commands": spec,
+            "limits_s": limits,
+            "passed": {d: v is not None and v <= limits[d] for d, v in stops.items()},
+            "watchdogs": {"lift": f"link timeout {self.cfg.lift.link_timeout_ms} ms (firmware): "
+                                  "the motor off, then the carriage at rest",
+                          "base": f"SPARK CAN heartbeat ({SPARK_HEARTBEAT_TIMEOUT_S:g} s): each "
+                                  "controller's bridge off, then the base at rest",
+                          "arms": "none: the PiPER executes its last MIT command (holds its "
+                                  "reference)",
                           "grippers": f"Dynamixel Bus Watchdog "
-                                      f"{self.cfg.arms.gripper_bus_watchdog_ms} ms"}}
+                                      f"{self.cfg.arms.gripper_bus_watchdog_ms} ms: goal = "
+                                      "present position, torque stays on"}}
         self.say("yor supervise killed: stopped after " + ", ".join(
-            f"{k} {'-' if v is None else f'{v:.3f} s'}" for k, v in stops.items()))
+            f"{k} {'-' if v is None else f'{v:.3f} s'} (limit {limits[k]:.3f} s)"
+            for k, v in stops.items()))
 
     def step_restart(self) -> None:
         """After the kill: a new ``yor supervise`` gets every device back (DISABLED)."""
@@ -788,18 +852,19 @@ class RemoteDemo:
 
     def step_unauthenticated(self) -> None:
         from yor_client.client import RobotClient
-        from yor_client.errors import ClientError
 
         from hil_sim.remote_tap import BusTap
         from yor_host.api import keys
 
         self._check_sim_only()
+        if "supervise" not in self.procs.killed:  # its kill failed: the devices freed first
+            self.procs.stop("supervise")
         ports = dict(zip(("request", "state", "estop"), free_ports(3, "127.0.0.2"), strict=True))
         cdir = write_config_dir(self.workdir / "config_curve", ports, bind="127.0.0.2",
                                 curve=True, template=self.template)
         kdir = cdir / "keys"
         keys.make_server(kdir)
-        op_pub, op_secret = keys.make_client(self.workdir / "operator_keys", "operator")
+        op_pub, op_secret = keys.make_client(self.workdir / "operator_keys", "cli")
         keys.authorize(kdir, op_pub)
         # A well-formed keypair the robot was never told about.
         _, stranger_secret = keys.make_client(self.workdir / "stranger_keys", "stranger")
@@ -818,103 +883,100 @@ class RemoteDemo:
             ("no CURVE", {}),
             ("unauthorized key", {"server_key": server_key, "client_key": str(stranger_secret)})]
         outcomes: list[str] = []
-        with BusTap(urls, classify=command_frame) as tap:
-            time.sleep(0.5)  # the tap's connections settled
-            p_pre = tap.patterns()
-            time.sleep(2.0)  # a baseline before: the runtime's own traffic, no client at all
-            p1 = tap.patterns()
-            f1, n1, t1 = tap.snapshot(), self.truth.next().frames_received, time.monotonic()
-            for label, kw in clients:
-                with RobotClient("127.0.0.2", ports=ports, timeout_s=0.3, **kw) as bad:
-                    attempts: list[tuple[str, Callable[[], Any]]] = [
-                        ("enable", functools.partial(bad.enable, [], source="cli")),
-                        ("reset", functools.partial(bad.reset, source="cli")),
-                        ("lease", functools.partial(bad.acquire, "cli", ["base", "lift"],
-                                                    renew=False)),
-                        ("estop", functools.partial(bad.estop, "unauthenticated")),
-                        ("state", functools.partial(bad.state, timeout_s=0.3))]
-                    # Commands on a made-up lease (no lease could be had).
-                    bad.lease = "0" * 32
-                    attempts += [
-                        ("base velocity", functools.partial(bad.base_velocity, 0.2, 0.0, 0.0)),
-                        ("lift height", functools.partial(bad.lift_height, 0.9)),
-                        ("arm joints", functools.partial(bad.arm_joints, "left", [0.3] * 6)),
-                        ("gripper", functools.partial(bad.gripper, "left", 0.3, 300.0))]
-                    for what, call in attempts:
-                        try:
-                            call()
-                            outcomes.append(f"{label}: {what} ACCEPTED")
-                        except ClientError as e:
-                            outcomes.append(f"{label}: {what} refused ({type(e).__name__})")
-                    bad.lease = ""
-            time.sleep(0.5)  # anything it caused would be on the buses by now
-            f2, n2, t2 = tap.snapshot(), self.truth.next().frames_received, time.monotonic()
-            p2 = tap.patterns()
-            # The baseline: as long again with no client at all.
-            time.sleep(t2 - t1)
-            f0, n0 = tap.snapshot(), self.truth.next().frames_received
-            p3 = tap.patterns()
-            # The positive control: the authorized operator enables and drives the base (the
-            # count would have seen a command that got through).
-            f2b = tap.snapshot()
+        with BusTap(urls) as tap:
+            time.sleep(1.0)  # the tap's connections settled, every hold payload seen once
+            t0 = time.monotonic()
+            with self.truth.record() as before:
+                time.sleep(2.0)  # a baseline before: the runtime's own traffic, no client
+            t1 = time.monotonic()
+            with self.truth.record() as during:
+                for label, kw in clients:
+                    with RobotClient("127.0.0.2", ports=ports, timeout_s=0.3, **kw) as bad:
+                        outcomes += _attack(bad, label)
+                time.sleep(0.5)  # anything it caused would be on the buses by now
+            t2 = time.monotonic()
+            with self.truth.record() as after:
+                time.sleep(t2 - t1)  # a baseline after, as long as the attempts
+            t3 = time.monotonic()
+            # The positive control: the authorized operator enables and moves the base and the
+            # left arm (the same count must see that).
+            control: dict[str, int] | None = None
+            control_moved: list[str] = []
+            control_error = ""
             try:
                 with RobotClient("127.0.0.2", ports=ports, timeout_s=2.0, server_key=server_key,
-                                 client_key=str(op_secret)) as op:
-                    self.enable_all(op, ["base"])
-                    op.acquire("cli", ["base"])
-                    f2b = tap.snapshot()
-                    op.base_velocity(0.05, 0.0, 0.0)
-                    time.sleep(0.3)
+                                 client_key=str(op_secret)) as op, self.truth.record() as ctl:
+                    self.enable_all(op, ["base", "arm_left"])
+                    t4 = time.monotonic()
+                    op.acquire("cli", ["base", "arm_left"])
+                    q = [float(v) for v in op.state().arms["left"].q]
+                    op.arm_joints("left", [*q[:5], q[5] + (0.3 if q[5] < 0 else -0.3)])
+                    op.base_velocity(0.1, 0.0, 0.0)
+                    time.sleep(0.5)
                     op.stop()
                     op.release()
-                time.sleep(0.3)
-                f3: dict[str, dict[str, int]] | None = tap.snapshot()
+                    time.sleep(0.5)
+                    t5 = time.monotonic()
+                control = tap.count(t4, t5)
+                control_moved = moved(truth_motion([x for _, x in ctl]))
             except Exception as e:  # the count stands; only its control is missing
-                self.say(f"the authorized operator's control run failed: {e}")
-                f3 = None
-        t_attack = t2 - t1
-        f0, f1, f2 = f1, f2, f0  # (before the attack, after it, after the baseline)
-        n0, n1, n2 = n1, n2, n0
-        # Counted: command frames in the attack window whose ID and data the runtime's own
-        # traffic in the baselines before and after never carried.
-        caused = {b: 0 for b in urls}
-        caused.update(new_command_frames(p1, p2, [window(p_pre, p1), window(p2, p3)]))
-        baseline = {b: f2[b]["command"] - f1[b]["command"] for b in urls}
-        control = (None if f3 is None else
-                   {b: f3[b]["command"] - f2b[b]["command"] for b in urls})
-        self.result.unauthenticated_frames_on_bus = sum(caused.values())
+                control_error = str(e) if isinstance(e, YorError) else f"{type(e).__name__}: {e}"
+                self.say(f"the authorized operator's control run failed: {control_error}")
+            attack = tap.count(t1, t2)
+            baseline = {"before": tap.count(t0, t1), "after": tap.count(t2, t3)}
+            all_frames = tap.all_frames()
+        motion = {"before": truth_motion([x for _, x in before]),
+                  "attack": truth_motion([x for _, x in during]),
+                  "after": truth_motion([x for _, x in after])}
+        self.result.unauthenticated_frames_on_bus = sum(attack.values())
         self.result.unauthenticated_refused = bool(outcomes) and all(
             "ACCEPTED" not in o for o in outcomes)
         u.update({
-            "bind": "127.0.0.2 (CURVE)", "attempts": outcomes, "window_s": t_attack,
-            "counted": "host->device command frames (SPARK setpoints and writes, enabling "
-                       "heartbeats, PiPER command frames) on each CAN bus, on a tap of the "
-                       "simulator's socketcand channels, while the unauthenticated clients "
-                       "tried, whose arbitration ID and data the runtime's own traffic (its "
-                       "subsystems DISABLED: the arms' hold stream) never carried in a baseline "
-                       "window before and after",
-            "command_frames_by_bus": caused,
-            "command_frames_by_bus_attack_all": {b: f1[b]["command"] - f0[b]["command"]
-                                                 for b in urls},
-            "baseline_command_frames_by_bus": baseline,
-            "all_frames_by_bus_attack": {b: f1[b]["all"] - f0[b]["all"] for b in urls},
-            "all_frames_by_bus_baseline": {b: f2[b]["all"] - f1[b]["all"] for b in urls},
-            "truth_frames_received_attack": {k: n1[k] - n0[k] for k in n1},
-            "truth_frames_received_baseline": {k: n2[k] - n1[k] for k in n2},
-            "authorized_control_command_frames_by_bus": control})
-        self.say(f"unauthenticated clients on 127.0.0.2: {'; '.join(outcomes)}; command frames "
-                 f"on the buses {caused} (the authorized operator's control: {control})")
+            "bind": "127.0.0.2 (CURVE)", "attempts": outcomes, "window_s": t2 - t1,
+            "method": MOTION_FRAMES_METHOD,
+            "motion_frames_by_bus": attack,
+            "baseline_motion_frames_by_bus": baseline,
+            "authorized_control_motion_frames_by_bus": control,
+            "moved_on_truth": {k: moved(v) for k, v in motion.items()},
+            "truth_motion": motion,
+            "authorized_control_moved_on_truth": control_moved,
+            "authorized_control_error": control_error,
+            "all_frames_by_bus": all_frames})
+        self.say(f"unauthenticated clients on 127.0.0.2: {'; '.join(outcomes)}; motion frames "
+                 f"on the buses {attack} (baselines {baseline}; the authorized operator's "
+                 f"control: {control}, moved {control_moved}); moved on ground truth during the "
+                 f"attempts: {moved(motion['attack']) or 'nothing'}")
 
     def _check_sim_only(self) -> None:
         self.procs.check("sim")
 
 
-def _arm_qd(tr: Any, side: str) -> float:
-    return float(tr.arm_qd_max_radps[side])
+def _attack(bad: Any, label: str) -> list[str]:
+    """Every request a client without an authorized key tries (``label`` names it), each with
+    its outcome."""
+    from yor_client.errors import ClientError
 
-
-def _jaw(tr: Any, side: str) -> float:
-    return float(tr.gripper_rad[side])
+    attempts: list[tuple[str, Callable[[], Any]]] = [
+        ("enable", functools.partial(bad.enable, [], source="cli")),
+        ("reset", functools.partial(bad.reset, source="cli")),
+        ("lease", functools.partial(bad.acquire, "cli", ["base", "lift"], renew=False)),
+        ("estop", functools.partial(bad.estop, "unauthenticated")),
+        ("state", functools.partial(bad.state, timeout_s=0.3))]
+    bad.lease = "0" * 32  # commands on a made-up lease (no lease could be had)
+    attempts += [
+        ("base velocity", functools.partial(bad.base_velocity, 0.2, 0.0, 0.0)),
+        ("lift height", functools.partial(bad.lift_height, 0.9)),
+        ("arm joints", functools.partial(bad.arm_joints, "left", [0.3] * 6)),
+        ("gripper", functools.partial(bad.gripper, "left", 0.3, 300.0))]
+    out = []
+    for what, call in attempts:
+        try:
+            call()
+            out.append(f"{label}: {what} ACCEPTED")
+        except ClientError as e:
+            out.append(f"{label}: {what} refused ({type(e).__name__})")
+    bad.lease = ""
+    return out
 
 
 ORDER: Final[str] = (

@@ -129,6 +129,7 @@ class TruthRecorder:
         self._sub = TruthSubscriber(url)
         self._lock = threading.Lock()
         self._latest: Any = None
+        self._previous: Any = None
         self._latest_local = 0.0
         self._window: list[tuple[float, Any]] | None = None
         self._stop = threading.Event()
@@ -150,6 +151,7 @@ class TruthRecorder:
             last_t = tr.t_s
             now = time.monotonic()
             with self._lock:
+                self._previous = self._latest
                 self._latest, self._latest_local = tr, now
                 if self._window is not None:
                     # yor sim's time.monotonic() at the snapshot: this machine's one clock.
@@ -165,6 +167,13 @@ class TruthRecorder:
                 raise RemoteDemoError(f"no ground truth from `yor sim` for {max_age_s:g} s "
                                       f"({self.error})")
             time.sleep(0.005)
+
+    def pair(self, max_age_s: float = 1.0) -> tuple[Any, Any]:
+        """The two newest messages (previous, latest): rates between them (e.g. a jaw's)."""
+        self.latest(max_age_s)  # fresh enough, or the error
+        with self._lock:
+            prev, latest = self._previous, self._latest
+        return (latest if prev is None else prev), latest
 
     def next(self, timeout_s: float = 2.0) -> Any:
         """The first message stamped after this call."""
@@ -276,8 +285,18 @@ def command_device(cmd: Sequence[Any]) -> str:
 
 def mover_main(argv: Sequence[str] | None = None) -> int:
     """The client that is killed (``python -c 'from hil_sim.remote_procs import mover_main;
-    mover_main()' SPEC``): acquires a lease, sends the commands in SPEC, prints one JSON line
-    and waits (its lease renewed in the background) until it is killed."""
+    mover_main()' SPEC``). SPEC (JSON): ``ports``, ``subsystems`` (its lease, as the operator
+    source ``cli``) and commands ``[method, *args]``: ``standing`` (sent at the start: the lift's
+    far target), ``toggles`` (pairs: the first sent at the start, the other one at each ``go``:
+    two arm targets, the jaws open and closed), ``on_go`` (a list of command lists, the n-th
+    sent at the n-th ``go``, cyclically: the base's velocity, alternating its direction) and
+    ``on_rest`` (sent at a ``rest`` line: the base at rest). So the caller decides when the short
+    motions start and kills the process (or the runtime) while every device moves. After the
+    start and after each line it prints one JSON line (``commanded`` / ``went`` / ``rested``: the
+    devices whose commands were accepted, the refusals). A subsystem that latched a fault
+    meanwhile (a loaded machine) is recovered as a whole: reset (the whole robot's), every
+    subsystem of the lease enabled, everything standing sent again (a reset clears the
+    supervisor's slots)."""
     from yor_client.client import RobotClient
 
     spec = json.loads((argv if argv is not None else sys.argv[1:])[0])
@@ -286,32 +305,94 @@ def mover_main(argv: Sequence[str] | None = None) -> int:
         kw = {"server_key": spec["server_key"], "client_key": spec["client_key"]}
     with RobotClient(spec.get("host", "127.0.0.1"), ports=spec["ports"], timeout_s=2.0,
                      **kw) as c:
-        from yor_client.errors import RefusedError
-
-        acquire(c, spec["subsystems"], float(spec.get("lease_timeout_s", 0.5)))
-        accepted: list[str] = []
-        refused: list[str] = []
-        for cmd in spec["commands"]:
-            dev = command_device(cmd)
-            end = time.monotonic() + 10.0
-            while True:
-                try:
-                    getattr(c, cmd[0])(*cmd[1:])
-                    accepted.append(dev)
-                    break
-                except RefusedError as e:
-                    if time.monotonic() > end:
-                        refused.append(f"{dev}: {e}")
-                        break
-                    # Dropped out meanwhile (a loaded machine): reset and enable it again.
-                    with contextlib.suppress(RefusedError):
-                        c.reset(source="cli")
-                    with contextlib.suppress(RefusedError):
-                        c.enable([dev], source="cli")
-                    time.sleep(0.2)
-        print(json.dumps({"event": "commanded", "accepted": accepted, "refused": refused}),
-              flush=True)
-        time.sleep(3600.0)
+        lease_s = float(spec.get("lease_timeout_s", 0.5))
+        acquire(c, spec["subsystems"], lease_s)
+        mover = _Mover(c, spec, lease_s)
+        print(json.dumps({"event": "commanded", **mover.send("start")}), flush=True)
+        for line in sys.stdin:
+            word = line.strip()
+            if word in ("go", "rest"):
+                print(json.dumps({"event": "went" if word == "go" else "rested",
+                                  **mover.send(word)}), flush=True)
+        time.sleep(3600.0)  # stdin closed: wait to be killed (the lease renewed meanwhile)
     return 0
 
 
+class _Mover:
+    """The commands of :func:`mover_main` and their recovery."""
+
+    def __init__(self, c: Any, spec: dict[str, Any], lease_s: float) -> None:
+        self.c = c
+        self.lease_s = lease_s
+        self.subsystems = list(spec["subsystems"])
+        self.standing = [list(x) for x in spec.get("standing", [])]
+        self.toggles = [[list(a), list(b)] for a, b in spec.get("toggles", [])]
+        self.on_go = [[list(x) for x in cmds] for cmds in spec.get("on_go", [])]
+        self.on_rest = [list(x) for x in spec.get("on_rest", [])]
+        self.phase = [0] * len(self.toggles)
+        self.gone = 0
+        self.last: list[list[Any]] = []  # the newest go/rest commands (sent again on recovery)
+        self.recoveries = 0
+
+    def _standing(self) -> list[list[Any]]:
+        return (self.standing + [pair[i] for pair, i in zip(self.toggles, self.phase,
+                                                            strict=True)] + self.last)
+
+    def _recover(self, lease_gone: bool) -> None:
+        from yor_client.errors import ClientError
+
+        self.recoveries += 1
+        if lease_gone:  # ended while a recovery waited on a busy runtime: a new one (renewed by
+            with contextlib.suppress(ClientError):  # the keeper, which renews the client's)
+                self.c.acquire("cli", self.subsystems, timeout_s=self.lease_s, renew=False)
+        with contextlib.suppress(ClientError):
+            self.c.reset(source="cli")
+        with contextlib.suppress(ClientError):
+            self.c.enable(self.subsystems, source="cli")
+
+    def send(self, what: str) -> dict[str, Any]:
+        """``start``: the standing commands and the toggles' first halves; ``go``: the other
+        half of every toggle and the next ``on_go``; ``rest``: ``on_rest``. After a refusal
+        for a latched or not-enabled subsystem: recover and send everything standing again
+        (for up to 10 s)."""
+        from yor_client.errors import ClientError, RefusedError
+
+        if what == "go":
+            self.phase = [1 - i for i in self.phase]
+            self.last = self.on_go[self.gone % len(self.on_go)] if self.on_go else []
+            self.gone += 1
+            cmds = [pair[i] for pair, i in zip(self.toggles, self.phase, strict=True)] + self.last
+        elif what == "rest":
+            self.last = self.on_rest
+            cmds = list(self.on_rest)
+        else:
+            cmds = self._standing()
+        end = time.monotonic() + 10.0
+        while True:
+            accepted: list[str] = []
+            refused: list[str] = []
+            recover = again = lease_gone = False
+            for cmd in cmds:
+                dev = command_device(cmd)
+                try:
+                    getattr(self.c, cmd[0])(*cmd[1:])
+                    accepted.append(dev)
+                except RefusedError as e:
+                    text = str(e)
+                    refused.append(f"{dev}: {text}")
+                    if "not a live lease" in text:
+                        lease_gone = recover = True
+                    elif "not enabled" in text or "fault" in text or "e-stop" in text:
+                        recover = True
+                    elif "held its lock" in text or "older than the lease's freshest" in text:
+                        again = True  # busy, or overtaken by a renewal: nothing done, again
+                except ClientError as e:  # a timeout: sent again below
+                    refused.append(f"{dev}: {type(e).__name__}: {e}")
+                    again = True
+            if not (recover or again) or time.monotonic() > end:
+                return {"accepted": accepted, "refused": refused,
+                        "recoveries": self.recoveries}
+            if recover:
+                self._recover(lease_gone)
+                cmds = self._standing()
+            time.sleep(0.05 if not recover else 0.2)

@@ -3,31 +3,30 @@
 ``yor sim`` serves each emulated CAN bus over socketcand (:mod:`hil_sim.socketcand`); a frame one
 client sends goes to the emulated devices and to every *other* client of the channel. So a second
 client on a channel sees every frame the runtime puts on it (and the devices' replies). ``BusTap``
-opens one such client per bus and counts, per bus, every frame and those ``classify(bus,
-arbitration_id, data)`` calls command frames.
+opens one such client per bus, counts every frame per bus and feeds each to a
+:class:`hil_sim.remote_checks.MotionFrames`, which keeps the frames that could set something
+moving, each with its arrival time (``time.monotonic()``), so any window can be counted later.
 """
 
 from __future__ import annotations
 
 import contextlib
 import threading
-from collections import Counter
-from collections.abc import Callable, Mapping
+import time
+from collections.abc import Mapping
 from types import TracebackType
 from typing import Any
 
+from hil_sim.remote_checks import MotionFrames
 from yor_host.hal.canbus import open_bus
 
 
 class BusTap:
-    def __init__(self, urls: Mapping[str, str],
-                 classify: Callable[[str, int, bytes], bool]) -> None:
+    def __init__(self, urls: Mapping[str, str]) -> None:
         self.urls = dict(urls)
-        self.classify = classify
+        self.motion = MotionFrames()
         self._lock = threading.Lock()
-        self._counts: dict[str, dict[str, int]] = {b: {"all": 0, "command": 0} for b in urls}
-        self._ids: dict[str, dict[int, int]] = {b: {} for b in urls}
-        self._patterns: Counter[tuple[str, int, bytes]] = Counter()
+        self._all: dict[str, int] = dict.fromkeys(urls, 0)
         self._stop = threading.Event()
         self._buses: dict[str, Any] = {}
         self._threads: list[threading.Thread] = []
@@ -50,29 +49,20 @@ class BusTap:
                 return
             if msg is None or msg.is_error_frame:
                 continue
-            cmd = self.classify(name, msg.arbitration_id, bytes(msg.data))
+            now = time.monotonic()
             with self._lock:
-                c = self._counts[name]
-                c["all"] += 1
-                if cmd:
-                    c["command"] += 1
-                    ids = self._ids[name]
-                    ids[msg.arbitration_id] = ids.get(msg.arbitration_id, 0) + 1
-                    self._patterns[(name, msg.arbitration_id, bytes(msg.data))] += 1
+                self._all[name] += 1
+                self.motion.feed(name, msg.arbitration_id, bytes(msg.data), now)
 
-    def snapshot(self) -> dict[str, dict[str, int]]:
-        """Per bus: frames seen so far ("all") and command frames among them ("command")."""
+    def all_frames(self) -> dict[str, int]:
+        """Per bus: every frame seen so far (the runtime's and the devices')."""
         with self._lock:
-            return {b: dict(c) for b, c in self._counts.items()}
+            return dict(self._all)
 
-    def patterns(self) -> Counter[tuple[str, int, bytes]]:
-        """Every command frame seen so far, as (bus, arbitration ID, data) -> count."""
+    def count(self, t0_s: float, t1_s: float) -> dict[str, int]:
+        """Per bus: the motion frames that arrived in ``[t0_s, t1_s)``."""
         with self._lock:
-            return Counter(self._patterns)
-
-    def command_ids(self) -> dict[str, dict[int, int]]:
-        with self._lock:
-            return {b: dict(c) for b, c in self._ids.items()}
+            return self.motion.count(t0_s, t1_s, self.urls)
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
