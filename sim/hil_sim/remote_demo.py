@@ -852,6 +852,7 @@ class RemoteDemo:
 
     def step_unauthenticated(self) -> None:
         from yor_client.client import RobotClient
+        from yor_client.errors import RefusedError
 
         from hil_sim.remote_tap import BusTap
         from yor_host.api import keys
@@ -909,10 +910,15 @@ class RemoteDemo:
                     self.enable_all(op, ["base", "arm_left"])
                     t4 = time.monotonic()
                     op.acquire("cli", ["base", "arm_left"])
-                    q = [float(v) for v in op.state().arms["left"].q]
-                    op.arm_joints("left", [*q[:5], q[5] + (0.3 if q[5] < 0 else -0.3)])
                     op.base_velocity(0.1, 0.0, 0.0)
-                    time.sleep(0.5)
+                    q = [float(v) for v in op.state().arms["left"].q]
+                    try:  # a parked arm's wrist turn may be refused (it touches its rest)
+                        op.arm_joints("left", [*q[:5], q[5] + (0.3 if q[5] < 0 else -0.3)])
+                    except RefusedError as e:
+                        control_error = f"the arm's command refused ({e}); the base's counted"
+                    for _ in range(10):  # 0.5 s of the operator's stream
+                        op.base_velocity(0.1, 0.0, 0.0)
+                        time.sleep(0.05)
                     op.stop()
                     op.release()
                     time.sleep(0.5)

@@ -362,6 +362,26 @@ def test_a_silent_host_stops_the_jaw_within_the_watchdog_period(
         d.disconnect()
 
 
+def test_a_killed_host_that_closed_the_port_stops_the_jaw_within_the_watchdog(
+        bus: emu.EmulatedDynamixelBus) -> None:
+    """The host process dies mid-motion and its port closes (no slave on the pty any more): the
+    servo's Bus Watchdog still runs, so the jaw stops within it, not at its old goal."""
+    d = GripperDriver(bus.port, 1, bus_watchdog_ms=100, profile_velocity_rad_s=0.5)
+    d.connect()
+    d.set_position(-0.1)  # closing for ~2.6 s
+    servo = bus.servo(1)
+    last = servo.last_instruction_s
+    d.disconnect()  # the port closes with the process
+    end = time.monotonic() + 1.0
+    while servo.watchdog_fired_s is None and time.monotonic() < end:
+        time.sleep(0.001)
+    assert servo.watchdog_fired_s is not None, "the watchdog never fired without a host"
+    assert servo.watchdog_fired_s - last <= 0.2
+    theta = servo.theta_rad
+    time.sleep(0.1)
+    assert abs(servo.theta_rad - theta) < 2e-3 and servo.torque_enabled
+
+
 def test_two_drivers_share_one_port_without_interleaving(
         bus: emu.EmulatedDynamixelBus) -> None:
     import threading

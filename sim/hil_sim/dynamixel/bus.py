@@ -206,7 +206,11 @@ class EmulatedDynamixelBus:
                 except BlockingIOError:
                     data = b""
                 except OSError as e:
-                    if e.errno == errno.EIO:  # no slave open right now
+                    if e.errno == errno.EIO:  # no slave open right now (the host is gone)
+                        # The servos run on without a host: their physics and Bus Watchdogs
+                        # too (a killed host's jaw stops within the watchdog, not at its goal).
+                        self.advance(now)
+                        looked = now
                         time.sleep(self.tick_s)
                         continue
                     return
