@@ -284,6 +284,11 @@ def test_a_steady_hold_is_the_same_command_every_period_until_the_lift_moves():
     moved = ctl.hold(50 * DT, q0, np.zeros(6), 0.2)
     assert calls == [0.1, 0.2] and moved.gravity[5] == pytest.approx(0.2)
     np.testing.assert_array_equal(moved.q_des, q0)  # still the pose latched at the start
+    from yor_host.arm.stiffness import StiffnessGains
+
+    ctl.gains = StiffnessGains(ctl.gains.kp * 0.5, ctl.gains.kd)  # new gains: a new command
+    softer = ctl.hold(51 * DT, q0, np.zeros(6), 0.2)
+    np.testing.assert_allclose(softer.kp, moved.kp * 0.5)
 
 
 def test_controller_rejects_time_going_backwards_and_nan_measurements():

@@ -107,7 +107,7 @@ class ArmController:
         self._last_now = -math.inf
         self._last_ik: IKResult | None = None
         self._last_cmd: StiffnessCommand | None = None
-        self._hold_key: tuple[float, int, float] | None = None  # what the cached hold was for
+        self._hold_key: tuple[float, bytes, bytes, float] | None = None  # the cached hold's inputs
 
     @classmethod
     def from_model(cls, model: Any, arm: str, gains: StiffnessGains, **kwargs: Any
@@ -250,7 +250,9 @@ class ArmController:
         # Gravity at the held pose, not at each noisy measurement: the same command every period
         # while the hold lasts (a PiPER executes its newest MIT command, so the driver need not
         # repeat it), recomputed when the lift moves, the gains change or a new hold begins.
-        key = (round(float(lift_travel_m), 4), id(self.gains), self.tau_ff_max)
+        gains = self.gains
+        key = (round(float(lift_travel_m), 4), np.asarray(gains.kp).tobytes(),
+               np.asarray(gains.kd).tobytes(), self.tau_ff_max)
         if key != self._hold_key or self._last_cmd is None:
             g = self.gravity(self._q_hold, lift_travel_m)
             self._last_cmd = hold_command(self._q_hold, g, self.gains, self.tau_ff_max)
