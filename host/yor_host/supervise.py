@@ -89,7 +89,7 @@ def _run(rt: RobotRuntime, cfg: RobotConfig, sig: ShutdownSignals, status_every_
         say("network interface: " + ", ".join(f"{k} {v}" for k, v in server.endpoints.items())
             + (" (CURVE)" if cfg.api.curve else ""))
     try:
-        rt.start()
+        rt.start(freeze_gc=True)  # this process runs this one runtime for its whole life
         start = time.monotonic()
         say(f"supervising: {', '.join(rt.supervisor.subsystems())}; lift on {ep.lift_port} every "
             f"{cfg.safety.control_period_s * 1000:g} ms, base on {ep.base_bus}, arms on "

@@ -74,3 +74,23 @@ def test_the_default_file_is_in_the_state_directory(tmp_path: Path,
     monkeypatch.delenv("YOR_STATE_DIR")
     monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "xdg"))
     assert default_estop_file() == tmp_path / "xdg" / "yor" / "estop_latch.json"
+
+
+def test_freezing_the_startup_objects_leaves_little_for_a_full_collection() -> None:
+    # yor supervise freezes what start-up made (a full collection of ~100k objects took 57-91 ms
+    # there, longer than the arms' 50 ms feedback timeout); what is made later is collected.
+    import gc
+
+    from yor_host.runtime.robot import freeze_startup_objects
+
+    before = len(gc.get_objects())
+    try:
+        freeze_startup_objects()
+        assert gc.get_freeze_count() >= before // 2
+        assert len(gc.get_objects()) < before // 2
+        cyc: list[object] = []
+        cyc.append(cyc)  # cyclic garbage made afterwards is still collected
+        del cyc
+        assert gc.collect() >= 1
+    finally:
+        gc.unfreeze()

@@ -71,6 +71,7 @@ runtime started) until SLAM places it.
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import sys
@@ -116,6 +117,17 @@ VERIFY_RETRY_S = 5.0  # a base whose verification failed (no reply, a wrong ID):
 LOOP_STATS_EVERY_S = 1.0
 _DROPOUT_LATCHES = ("feedback stale", "restarted while enabled")
 
+
+
+def freeze_startup_objects() -> None:
+    """Move every object alive now (modules, models, drivers: ~100k) out of the garbage
+    collector's reach (``gc.freeze``). A full collection walks every tracked object with the
+    interpreter's lock held: measured in ``yor supervise --sim``, 57 ms, longer than the arms' 50 ms
+    feedback timeout. Afterwards a full collection walks only what was made since; cyclic garbage
+    made later is still collected. For a process that runs one runtime for its whole life (what
+    is frozen is never collected)."""
+    gc.collect()
+    gc.freeze()
 
 
 # -- the runtime ---------------------------------------------------------------------------------
@@ -678,17 +690,20 @@ class RobotRuntime:
                 self.nav_stack.navigator.cancel()
 
     # -- start / stop --------------------------------------------------------------------------
-    def start(self) -> None:
+    def start(self, freeze_gc: bool = False) -> None:
         """Start every loop. Also shortens the interpreter's thread switch interval (process
         wide) to ``SWITCH_INTERVAL_S``: a thread busy in Python code (mapping, the Dynamixel
         SDK waiting for a reply) then hands the GIL over within 0.5 ms, not the default 5 ms,
-        one whole period of the arms' loop."""
+        one whole period of the arms' loop. ``freeze_gc`` (``yor supervise``, which owns its
+        process): :func:`freeze_startup_objects` before the loops start."""
         if self._started:
             return
         self._started = True
         self._switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         self.start_mapper()
+        if freeze_gc:
+            freeze_startup_objects()
         for loop in self.loops:
             loop.start()
 
