@@ -15,14 +15,12 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import can
 import msgspec
 import numpy as np
 import pytest
 import zmq
+from base_rig import BaseNavRig, SimClock
 
-from hil_sim.spark import EmulatedBase
-from hil_sim.swerve_plant import SwervePlant, SwervePlantParams
 from yor_host.config import load_config, load_config_text
 from yor_host.config.nav_params import LETHAL_COST
 from yor_host.core.errors import ConfigError
@@ -188,48 +186,20 @@ def test_the_worker_refuses_malformed_clouds_and_counts_them() -> None:
 
 
 # -- a worker killed: reported, restarted; navigation stops the base meanwhile ------------------
-class SimClock:
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, dt_s: float) -> None:
-        self.t += dt_s
-
-
-class Rig:
-    """The runtime's base and navigation over an emulated base in lock-step (as
-    tests/runtime/test_move_to.py), with the real mapping worker."""
+class Rig(BaseNavRig):
+    """The runtime's base and navigation over an emulated base in lock-step, with the real
+    mapping worker; its cost-map step runs with the navigation's."""
 
     def __init__(self) -> None:
-        self.cfg = load_config()
-        channel = f"mapper-{next(_n)}"
-        self.device_bus = can.Bus(interface="virtual", channel=channel)
-        self.host_bus = can.Bus(interface="virtual", channel=channel)
-        self.plant = SwervePlant(SwervePlantParams(azimuth_encoder_offset_rad=(0.0,) * 4), seed=0)
-        self.base = EmulatedBase(self.device_bus, self.plant, control_period_s=0.005)
-        self.clock = SimClock()
-        self.rt = RobotRuntime(self.cfg, clock=self.clock, subsystems=("base",),
-                               can_buses={"base": self.host_bus}, verify_base=False,
-                               nav=NavSetup.from_config(self.cfg), endpoints=NO_DEVICES)
-        self.period = self.cfg.base.control_period_s
-        self.nav_every = round(1.0 / (self.cfg.nav.tracker.rate_hz * self.period))
-        self.ticks = 0
+        super().__init__(load_config(), "mapper")
         self.speeds: list[tuple[float, float]] = []  # (t, the supervisor's output speed)
 
-    def tick(self) -> None:
-        with self.rt.lock:
-            self.clock.t += self.period
-        self.base.step(self.clock.t)
-        self.rt._step_base(self.clock.t)
-        if self.ticks % self.nav_every == 0:
-            self.rt._step_costmap(self.clock.t)
-            self.rt._step_nav(self.clock.t)
-        self.ticks += 1
-        out = self.rt.wiring.base.last_output  # type: ignore[union-attr]
-        self.speeds.append((self.clock.t, math.hypot(out.vx_mps, out.vy_mps)))
+    def nav_step(self) -> None:
+        self.rt._step_costmap(self.clock.t)
+        self.rt._step_nav(self.clock.t)
+
+    def on_output(self, speed_mps: float) -> None:
+        self.speeds.append((self.clock.t, speed_mps))
 
     def cloud(self) -> int:
         """A frame of the floor as seen from the plant's pose; its seq."""
@@ -253,10 +223,6 @@ class Rig:
                           every=lambda n=sent: link.clouds_sent == n and self.cloud())
             self.tick()
 
-    def close(self) -> None:
-        self.rt.stop()
-        self.device_bus.shutdown()
-        self.host_bus.shutdown()
 
 
 @pytest.fixture

@@ -7,19 +7,16 @@ with ``navigate_to``; cancelled by a stop, a lease's expiry, or the base leaving
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import can
 import pytest
+from base_rig import BaseNavRig
 from yor_client.client import RobotClient
 from yor_client.errors import RefusedError
 
-from hil_sim.spark import EmulatedBase
-from hil_sim.swerve_plant import SwervePlant, SwervePlantParams
 from yor_host.api.runtime_link import api_for, link_for
 from yor_host.commands import Source
 from yor_host.config import load_config
@@ -29,57 +26,18 @@ from yor_host.runtime.endpoints import Endpoints
 from yor_host.runtime.robot import NavSetup, RobotRuntime
 from yor_host.safety.supervisor import State
 
-_n = itertools.count()
 
-
-class SimClock:
-    """The runtime's clock: simulated time, advanced only by :meth:`Rig.tick`."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    def sleep(self, dt_s: float) -> None:  # the runtime's stop() flush: time passes
-        self.t += dt_s
-
-
-class Rig:
+class Rig(BaseNavRig):
     """A runtime with the base and navigation over an emulated base, stepped in lock-step."""
 
     def __init__(self, **api: Any) -> None:
         cfg = load_config()
-        self.cfg = dataclasses.replace(cfg, api=dataclasses.replace(
-            cfg.api, request_port=0, state_port=0, estop_port=0, **api))
-        channel = f"move-to-{next(_n)}"
-        self.device_bus = can.Bus(interface="virtual", channel=channel)
-        self.host_bus = can.Bus(interface="virtual", channel=channel)
-        # Encoders assembled at zero offset: the shipped base.toml's calibration (0.0) fits.
-        self.plant = SwervePlant(SwervePlantParams(azimuth_encoder_offset_rad=(0.0,) * 4), seed=0)
-        # The SPARKs' loop at 5 ms (REV: 1 ms), as the navigation demos do, to keep it fast.
-        self.base = EmulatedBase(self.device_bus, self.plant, control_period_s=0.005)
-        self.clock = SimClock()
-        self.rt = RobotRuntime(self.cfg, clock=self.clock, subsystems=("base",),
-                               can_buses={"base": self.host_bus}, verify_base=False,
-                               nav=NavSetup.from_config(self.cfg),
-                               endpoints=Endpoints(None, None, {}, None))
-        self.period = self.cfg.base.control_period_s
-        self.nav_every = round(1.0 / (self.cfg.nav.tracker.rate_hz * self.period))
-        self.ticks = 0
+        super().__init__(dataclasses.replace(cfg, api=dataclasses.replace(
+            cfg.api, request_port=0, state_port=0, estop_port=0, **api)), "move-to")
         self.max_cmd_mps = 0.0
 
-    def tick(self) -> None:
-        """One base period: the devices, the base's step (odometry), every other: the nav step."""
-        with self.rt.lock:
-            self.clock.t += self.period
-        self.base.step(self.clock.t)
-        self.rt._step_base(self.clock.t)
-        if self.ticks % self.nav_every == 0:
-            self.rt._step_nav(self.clock.t)
-        self.ticks += 1
-        out = self.rt.wiring.base.last_output  # type: ignore[union-attr]
-        self.max_cmd_mps = max(self.max_cmd_mps, math.hypot(out.vx_mps, out.vy_mps))
+    def on_output(self, speed_mps: float) -> None:
+        self.max_cmd_mps = max(self.max_cmd_mps, speed_mps)
 
     def run(self, seconds: float, until: Callable[[], bool] | None = None) -> float:
         end = self.clock.t + seconds
@@ -107,10 +65,6 @@ class Rig:
         p = self.plant.pose
         return SE2(p.x_m, p.y_m, p.yaw_rad)
 
-    def close(self) -> None:
-        self.rt.stop()
-        self.device_bus.shutdown()
-        self.host_bus.shutdown()
 
 
 @pytest.fixture

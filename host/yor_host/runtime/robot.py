@@ -98,7 +98,6 @@ from yor_host.runtime.devices import ReconnectingBus
 from yor_host.runtime.endpoints import Endpoints
 from yor_host.runtime.estop_store import EStopStore
 from yor_host.runtime.loop import FixedRateLoop
-from yor_host.runtime.state import pose_dict
 from yor_host.runtime.wiring import build_wiring
 from yor_host.safety.supervisor import State, SupervisorError
 
@@ -111,10 +110,6 @@ PRESENCE_TIMEOUT_S = 0.5
 GRIPPER_RETRY_S = 1.0  # a gripper that does not answer: connect tried again this often
 SWITCH_INTERVAL_S = 0.0005  # the interpreter's thread switch interval while the runtime runs
 VERIFY_RETRY_S = 5.0  # a base whose verification failed (no reply, a wrong ID): verified again
-# state() (100 Hz for the state stream): the loops' statistics, percentiles over up to 10k samples
-# per loop (a sort each), recomputed this often, outside the runtime's lock (bench/bench_runtime.py:
-# 0.12-0.18 core-s/s and ~2 ms of every 10 ms with the lock held, when done at every call).
-LOOP_STATS_EVERY_S = 1.0
 _DROPOUT_LATCHES = ("feedback stale", "restarted while enabled")
 
 
@@ -778,46 +773,6 @@ class RobotRuntime:
         """Whether subsystem ``name``'s device is present, and why not."""
         d = self._devices[name]
         return d.present, d.error
-
-    def _loops_summary(self, now: float) -> dict[str, dict[str, object]]:
-        """The loops' statistics for state(), refreshed every ``LOOP_STATS_EVERY_S`` (each loop's
-        stats() takes only that loop's lock)."""
-        if now - self._loop_summary_at >= LOOP_STATS_EVERY_S or not self._loop_summary:
-            self._loop_summary = {
-                loop.name: {k: v for k, v in loop.stats().to_dict().items()
-                            if k in ("iterations", "overruns", "period_p99_s", "step_p99_s",
-                                     "errors")}
-                for loop in self.loops}
-            self._loop_summary_at = now
-        return self._loop_summary
-
-    def _nav_state(self) -> dict[str, Any]:
-        stack = self.nav_stack
-        if stack is None:
-            return {"configured": False}
-        with self.nav_lock:
-            status = stack.navigator.status()
-            goal = status.goal
-            out: dict[str, Any] = {
-                "configured": True, "mode": self._nav_mode, "phase": status.phase.value,
-                "goal": None if goal is None else {**(pose_dict(goal.pose) or {}),
-                                                   "dock": goal.dock, "name": goal.name},
-                "frame": "map", "stop_reason": status.stop_reason or self._nav_note,
-                "plans": status.plans,
-                "map_updates": stack.map_updates, "cost_updates": stack.cost_updates,
-                "slam_ok": stack.slam_ok, "slam_poses": self._slam_count,
-                "slam_verdicts": dict(self._slam_verdicts),
-                "clouds": self._cloud_seq,
-                "mapper": ("threads" if not self.cfg.nav.mapping_process else
-                           "not started" if self.mapper is None else self.mapper.status)}
-            if self.mapper is not None:
-                out["mapper_counts"] = self.mapper.counts()
-            move = self._move
-            if move is not None:
-                out.update({"phase": self._move_phase, "frame": self._move_frame,
-                            "goal": {**(pose_dict(move.target) or {}), "dock": False, "name": ""},
-                            "stop_reason": self._move_reason})
-            return out
 
     def loop_stats(self) -> dict[str, dict[str, object]]:
         return {loop.name: loop.stats().to_dict() for loop in self.loops}

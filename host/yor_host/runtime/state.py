@@ -47,7 +47,12 @@ from yor_host.safety.arm import ArmSubsystem
 if TYPE_CHECKING:
     from yor_host.runtime.robot import RobotRuntime
 
-__all__ = ["pose_dict", "snapshot"]
+__all__ = ["loops_summary", "nav_state", "pose_dict", "snapshot"]
+
+# The loops' statistics (percentiles over up to 10k samples per loop, a sort each) are recomputed
+# this often for the 100 Hz state stream, outside the runtime's lock (bench/bench_runtime.py:
+# 0.12-0.18 core-s/s and ~2 ms of every 10 ms with the lock held, when done at every call).
+LOOP_STATS_EVERY_S = 1.0
 
 
 def pose_dict(p: SE2 | None) -> dict[str, float] | None:
@@ -92,12 +97,55 @@ def snapshot(rt: RobotRuntime) -> dict[str, Any]:
                 "effort_ma": gs.current_ma if gs is not None else None,
                 "goal_position_rad": gs.goal_position_rad if gs is not None else None,
                 "gripping": gs.gripping if gs is not None else None})
-    out["loops"] = rt._loops_summary(now)
-    out["nav"] = rt._nav_state()
+    out["loops"] = loops_summary(rt, now)
+    out["nav"] = nav_state(rt)
     if rt.nav_stack is not None and "base" in out:
         out["base"]["fused_pose"] = pose_dict(rt.nav_stack.pose)
     return out
 
+
+
+def loops_summary(rt: RobotRuntime, now: float) -> dict[str, dict[str, object]]:
+    """The loops' statistics for the snapshot, refreshed every ``LOOP_STATS_EVERY_S`` (each
+    loop's stats() takes only that loop's lock)."""
+    if now - rt._loop_summary_at >= LOOP_STATS_EVERY_S or not rt._loop_summary:
+        rt._loop_summary = {
+            loop.name: {k: v for k, v in loop.stats().to_dict().items()
+                        if k in ("iterations", "overruns", "period_p99_s", "step_p99_s",
+                                 "errors")}
+            for loop in rt.loops}
+        rt._loop_summary_at = now
+    return rt._loop_summary
+
+
+def nav_state(rt: RobotRuntime) -> dict[str, Any]:
+    """The snapshot's ``nav`` member (the module docstring), under the navigation's lock."""
+    stack = rt.nav_stack
+    if stack is None:
+        return {"configured": False}
+    with rt.nav_lock:
+        status = stack.navigator.status()
+        goal = status.goal
+        out: dict[str, Any] = {
+            "configured": True, "mode": rt._nav_mode, "phase": status.phase.value,
+            "goal": None if goal is None else {**(pose_dict(goal.pose) or {}),
+                                               "dock": goal.dock, "name": goal.name},
+            "frame": "map", "stop_reason": status.stop_reason or rt._nav_note,
+            "plans": status.plans,
+            "map_updates": stack.map_updates, "cost_updates": stack.cost_updates,
+            "slam_ok": stack.slam_ok, "slam_poses": rt._slam_count,
+            "slam_verdicts": dict(rt._slam_verdicts),
+            "clouds": rt._cloud_seq,
+            "mapper": ("threads" if not rt.cfg.nav.mapping_process else
+                       "not started" if rt.mapper is None else rt.mapper.status)}
+        if rt.mapper is not None:
+            out["mapper_counts"] = rt.mapper.counts()
+        move = rt._move
+        if move is not None:
+            out.update({"phase": rt._move_phase, "frame": rt._move_frame,
+                        "goal": {**(pose_dict(move.target) or {}), "dock": False, "name": ""},
+                        "stop_reason": rt._move_reason})
+        return out
 
 def _common(rt: RobotRuntime, name: str, now: float) -> dict[str, Any]:
     sup = rt.supervisor
