@@ -5,6 +5,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+import background
 import pytest
 from hypothesis import settings
 
@@ -46,3 +47,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if item.get_closest_marker("slow") and not item.get_closest_marker("timeout"):
             item.add_marker(pytest.mark.timeout(3600))
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Start the lock-step simulations that selected test modules declared (tests/background.py)
+    on the worker, in the order their tests run."""
+    background.start(item.module.__name__ for item in session.items
+                     if getattr(item, "module", None) is not None)
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    background.stop()

@@ -423,3 +423,62 @@ def test_parameter_pack_unpack_round_trip(pid: int, data: st.DataObject) -> None
     raw = sf.pack_parameter_value(pid, value)
     assert 0 <= raw <= 0xFFFFFFFF
     assert sf.unpack_parameter_value(pid, raw) == value
+
+
+def _outcome(fn: Any, name: str, values: dict[str, object]) -> tuple[str, object]:
+    try:
+        return "bytes", fn(name, 1 if sf.frame(name).addressed else None, **values)
+    except (sf.FrameError, sf.FrameValueError) as e:
+        return type(e).__name__, str(e)
+
+
+_ANY_VALUE = st.one_of(
+    st.floats(width=64), st.floats(width=32), st.integers(-(1 << 40), 1 << 40),
+    st.integers(-3, 3), st.booleans(),
+    st.sampled_from([0.5, -0.0, 1e39, -1e39, math.inf, -math.inf, math.nan, "1", None]))
+
+
+_NASTY = (math.inf, -math.inf, math.nan, 1e39, -1e39, -0.0, 0.5, -1, 1 << 40, True, False,
+          "1", None)
+
+
+def test_the_encode_plan_refuses_exactly_what_the_reference_refuses_signal_by_signal() -> None:
+    # Each signal of each frame, one bad or edge value at a time (the rest valid), plus each
+    # signal's decoded limits and just past them.
+    for name in ALL_FRAMES:
+        frame = sf.frame(name)
+        valid = sf.decode(name, bytes(frame.length))
+        for sig in frame.signals:
+            edges: list[object] = list(_NASTY)
+            for lim in (sig.decoded_min, sig.decoded_max):
+                if lim is not None:
+                    edges += [lim, lim - abs(sig.scale), lim + abs(sig.scale)]
+            for value in edges:
+                values = {**valid, sig.name: value}
+                assert _outcome(sf.FRAMES.encode, name, values) == _outcome(
+                    sf.FRAMES.encode_generic, name, values), (name, sig.name, value)
+
+
+@settings(max_examples=200)
+@given(st.sampled_from(ALL_FRAMES), st.data())
+def test_the_encode_plan_gives_exactly_the_signal_by_signal_bytes_and_errors(
+        name: str, data: st.DataObject) -> None:
+    # Every frame, valid values (decoded from any payload) and any values (NaN, inf, out of
+    # range, wrong types, missing or unknown signals): the fast path and the reference
+    # (SignalDef.to_raw per signal) give the same bytes, or the same error with the same text.
+    frame = sf.frame(name)
+    payload = data.draw(st.binary(min_size=frame.length, max_size=frame.length))
+    valid = sf.decode(name, payload)
+    assert _outcome(sf.FRAMES.encode, name, valid) == _outcome(sf.FRAMES.encode_generic, name,
+                                                               valid)
+    values: dict[str, object] = dict(valid)
+    for sig in frame.signal_names:
+        choice = data.draw(st.sampled_from(["keep", "replace", "drop"]))
+        if choice == "replace":
+            values[sig] = data.draw(_ANY_VALUE)
+        elif choice == "drop":
+            del values[sig]
+    if data.draw(st.booleans()):
+        values["no_such_signal"] = 1
+    assert _outcome(sf.FRAMES.encode, name, values) == _outcome(sf.FRAMES.encode_generic, name,
+                                                                values)

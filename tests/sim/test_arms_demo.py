@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from background import background
 
 from hil_sim.arms_demo import TARGET_CONFIGS, ArmsSim, run_arms_demo
 from hil_sim.fault_matrix_arms import ArmTrialSim
@@ -20,10 +21,12 @@ from yor_host.config import load_config
 from yor_host.core.errors import CommandError
 from yor_host.safety.supervisor import State, SupervisorError
 
+DEMO = background("arms_demo", run_arms_demo)
+
 
 @pytest.fixture(scope="module")
 def result():  # type: ignore[no-untyped-def]
-    return run_arms_demo()
+    return DEMO.result()  # computed on the suite's worker (tests/background.py)
 
 
 def test_reachable_targets_within_2_mm_and_1_degree(result) -> None:  # type: ignore[no-untyped-def]

@@ -1,14 +1,17 @@
 """The navigation demos end to end: the host's NavStack driving the emulated base through the
 supervisor on simulated SLAM and depth. One avoid run is shared by its tests (~10 s of wall
-time); the tally loops (~40 s each) are behind the ``slow`` marker, the default suite docks at
-HOME once."""
+time, on the suite's background worker: tests/background.py); the tally loops (~40 s each) are
+behind the ``slow`` marker."""
 
 from __future__ import annotations
 
 import logging
 import math
+import tempfile
+from pathlib import Path
 
 import pytest
+from background import background
 
 from hil_sim.nav_demo import (
     AvoidResult,
@@ -22,15 +25,14 @@ from hil_sim.slam_sim import SlamNoise
 from yor_host.config import load_config
 from yor_host.kinematics.se2 import SE2, wrap_angle
 
+AVOID = background("avoid", run_avoid, load_config(), seed=0,
+                   png=Path(tempfile.mkdtemp(prefix="yor-test-avoid-")) / "avoid.png")
+
 
 @pytest.fixture(scope="module")
-def avoid(tmp_path_factory: pytest.TempPathFactory) -> AvoidResult:
-    logging.disable(logging.WARNING)
-    try:
-        png = tmp_path_factory.mktemp("avoid") / "avoid.png"
-        return run_avoid(load_config(), seed=0, png=png)
-    finally:
-        logging.disable(logging.NOTSET)
+def avoid() -> AvoidResult:
+    result: AvoidResult = AVOID.result()  # computed on the suite's worker (tests/background.py)
+    return result
 
 
 @pytest.fixture(scope="module")

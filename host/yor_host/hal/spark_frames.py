@@ -22,6 +22,7 @@ import enum
 import json
 import math
 import struct
+import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -334,6 +335,7 @@ def _frame_from_spec(name: str, raw: Mapping[str, Any], periodic: bool, base: in
 
 
 _F32 = struct.Struct("<f")
+_FLOAT_MAX = sys.float_info.max
 _K_UINT, _K_BOOL, _K_F32, _K_INT, _K_SCALED, _K_SCALED_INT, _K_BIG, _K_OTHER = range(8)
 
 
@@ -364,6 +366,34 @@ def _decode_plan(frame: FrameDef) -> tuple[tuple[Any, ...], ...]:
     return tuple(steps)
 
 
+def _encode_plan(frame: FrameDef) -> tuple[tuple[Any, ...], ...]:
+    """Per signal ``(name, kind, shift, scale, offset, lo, hi, dmin, dmax, default, sig)``: how
+    :meth:`SparkFrames.encode` turns a valid value into the field's bits without
+    :meth:`SignalDef.to_raw`'s general checks. ``lo``/``hi`` are the raw limits and
+    ``dmin``/``dmax`` the decoded range widened by the rounding tolerance (the largest finite
+    float where the spec gives none, so NaN and inf always take the general path). Anything the
+    fast form does not handle exactly (another type, a value out of range, a big-endian field, a
+    float64) goes through ``to_raw``, which gives the value or the error it always gave."""
+    steps: list[tuple[Any, ...]] = []
+    for sig in frame.signals:
+        plain = sig.scale == 1 and sig.offset == 0
+        if sig.big_endian:
+            kind = _K_BIG
+        elif sig.type is SignalType.BOOL:
+            kind = _K_BOOL
+        elif sig.type is SignalType.FLOAT:
+            kind = _K_F32 if sig.length_bits == 32 and plain else _K_OTHER
+        else:
+            kind = _K_SCALED
+        tol = abs(sig.scale) / 2.0 if sig.type is not SignalType.FLOAT else 0.0
+        dmin = -_FLOAT_MAX if sig.decoded_min is None else sig.decoded_min - tol
+        dmax = _FLOAT_MAX if sig.decoded_max is None else sig.decoded_max + tol
+        lo, hi = sig.raw_limits
+        steps.append((sig.name, kind, sig.bit_position, sig.scale, sig.offset, lo, hi, dmin,
+                      dmax, sig.default(), sig))
+    return tuple(steps)
+
+
 class SparkFrames:
     """The frame set of one spec file: look-up, arbitration IDs, encode, decode, identify."""
 
@@ -388,6 +418,8 @@ class SparkFrames:
             by_id[frame.arb_id] = frame
         self._by_id: Mapping[int, FrameDef] = MappingProxyType(by_id)
         self._plans: dict[str, tuple[int, tuple[tuple[Any, ...], ...]]] = {}
+        self._encode_plans: dict[str, tuple[FrameDef, frozenset[str],
+                                            tuple[tuple[Any, ...], ...]]] = {}
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> SparkFrames:
@@ -422,7 +454,61 @@ class SparkFrames:
         return frame.arb_id | device_id
 
     def encode(self, name: str, device_id: int | None, /, **values: object) -> bytes:
-        """The payload for decoded ``values`` (keyword per signal); see SignalDef.default."""
+        """The payload for decoded ``values`` (keyword per signal); see SignalDef.default.
+
+        Through the frame's encode plan (:func:`_encode_plan`): exactly :meth:`encode_generic`'s
+        bytes and errors (tested on every frame, valid and invalid values), at a fraction of its
+        cost; each emulated SPARK sends ~150 status frames a second."""
+        self.arbitration_id(name, device_id)  # validates the device number
+        plan = self._encode_plans.get(name)
+        if plan is None:
+            frame = self.frame(name)
+            plan = self._encode_plans[name] = (frame, frozenset(frame.signal_names),
+                                               _encode_plan(frame))
+        frame, known, steps = plan
+        if not known.issuperset(values):
+            unknown = set(values) - known
+            raise FrameError(
+                f"{name} has no signal(s) {sorted(unknown)}; it has {list(frame.signal_names)}"
+            )
+        word = 0
+        payload: bytearray | None = None
+        for sig_name, kind, shift, scale, offset, lo, hi, dmin, dmax, default, sig in steps:
+            value: Any = values.get(sig_name, default)  # checked by type() below
+            if value is None:
+                raise FrameValueError(f"{name}.{sig_name}: required, not given")
+            t = type(value)
+            if kind == _K_F32 and t is float and dmin <= value <= dmax:  # NaN fails the test
+                try:
+                    word |= int.from_bytes(_F32.pack(value), "little") << shift
+                    continue
+                except OverflowError:
+                    pass  # to_raw names it
+            elif kind == _K_SCALED and (t is int or t is float) and dmin <= value <= dmax:
+                raw = value if t is int and scale == 1 and offset == 0 else round(
+                    (float(value) - offset) / scale)
+                if lo <= raw <= hi:
+                    word |= (raw & ((1 << sig.length_bits) - 1)) << shift
+                    continue
+            elif kind == _K_BOOL and t is bool:
+                word |= int(value) << shift
+                continue
+            bits = sig.to_raw(value)  # the general path: the value, or its error
+            if kind == _K_BIG:
+                if payload is None:
+                    payload = bytearray(frame.length)
+                start = shift // 8
+                payload[start : start + sig.length_bits // 8] = bits.to_bytes(
+                    sig.length_bits // 8, "big")
+            else:
+                word |= bits << shift
+        le = word.to_bytes(frame.length, "little") if frame.length else b""
+        if payload is None:
+            return le
+        return bytes(a | b for a, b in zip(le, payload, strict=True))
+
+    def encode_generic(self, name: str, device_id: int | None, /, **values: object) -> bytes:
+        """:meth:`encode` signal by signal through :meth:`SignalDef.to_raw` (the reference)."""
         self.arbitration_id(name, device_id)  # validates the device number
         frame = self.frame(name)
         unknown = set(values) - set(frame.signal_names)

@@ -8,9 +8,12 @@ silent device. Opening happens on a thread of its own: python-can's socketcand c
 refused connection for 10 s, which must never stall a control loop.
 
 A bus counts as lost when a receive or send fails, or when nothing arrived for ``silence_s``
-(a socketcand server that went away leaves python-can's client reading nothing, not failing;
-every device on the robot's buses streams status at 100 Hz or more, so a second of silence is
-a lost link). It is then closed and reopened every ``retry_s``.
+while its reader kept reading (a socketcand server that went away leaves python-can's client
+reading nothing, not failing; every device on the robot's buses streams status at 100 Hz or
+more, so a second of silence is a lost link). Silence is only counted while the bus is read:
+a loop that has not started yet, or paused longer than ``silence_s``, starts a new window on
+its next read instead of finding the bus "silent". It is then closed and reopened every
+``retry_s``.
 """
 
 from __future__ import annotations
@@ -62,6 +65,7 @@ class ReconnectingBus(can.BusABC):
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._last_rx = clock()
+        self._last_read = float("-inf")
         self.connects = 0
         self.drops = 0
         self.last_error = "not opened yet"
@@ -96,9 +100,13 @@ class ReconnectingBus(can.BusABC):
                     self.connects += 1
                     self.last_error = ""
                 log.info("CAN bus %s: connected", self.url)
-            elif self._clock() - self._last_rx > self.silence_s:
+            elif self._silent(self._clock()):
                 self._drop(f"nothing received for {self.silence_s:g} s")
             self._stop.wait(min(0.1, self.retry_s))
+
+    def _silent(self, now: float) -> bool:
+        """Nothing arrived for ``silence_s`` although the bus was being read all along."""
+        return now - self._last_rx > self.silence_s and now - self._last_read <= self.silence_s
 
     def _drop(self, why: str) -> None:
         with self._lock:
@@ -115,6 +123,10 @@ class ReconnectingBus(can.BusABC):
         inner = self._inner
         if inner is None:
             return None, False
+        now = self._clock()
+        if now - self._last_read > self.silence_s:
+            self._last_rx = now  # the reader is back after a pause: a new silence window
+        self._last_read = now
         try:
             msg = inner.recv(0.0)
         except (can.CanError, OSError, ValueError) as e:
