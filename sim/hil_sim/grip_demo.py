@@ -14,9 +14,9 @@ every tick like the arms' targets). Every 5 ms control tick the jaw torque in Mu
 computed from the emulated servo's control table — torque enable, goal position and the current
 ceiling (min(goal current, current limit)) — as the servo's position loop saturated at that
 current, times the motor's torque constant, and written with ``ArmWorld.set_gripper_torque``.
-The jaw angle is MuJoCo's (hinge 0 = closed = the servo's ``closed_stop_rad``); when the MuJoCo
-jaw stalls on the box, the angle is given to the emulated servo as its object (``place_object``)
-so its present current rises and the driver reports ``gripping`` as it would on the robot.
+The jaw is MuJoCo's alone (hinge 0 = closed = the servo's ``closed_stop_rad``): the emulated
+servo reports its angle and the loop's current, which rises to the ceiling when the MuJoCo jaw
+stalls on the box, so the driver reports ``gripping`` as it would on the robot.
 
 Sequence: box placed on the table in front of the lift (its free-joint qpos), lift at
 ``LIFT_TRAVEL_M``, jaws opened, both EE sites to pre-grasp poses above the box's side walls
@@ -196,9 +196,6 @@ class Grippers:
         """Per arm: (moving jaw touches the box, fixed jaw touches the box)."""
         return self.jaws.contacts()
 
-    def tell_servo(self) -> None:
-        """A MuJoCo jaw stalled on the box: the emulated servo gets it as its object."""
-        self.jaws.tell_servo()
 
 
 def _box_qpos(sim: ArmsSim) -> tuple[int, int]:
@@ -267,9 +264,7 @@ def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None]) -> GripResult:
     e = ee_err_mm(grasp)
     say(f"grasp pose: EE error left {e['left']:.2f} mm, right {e['right']:.2f} mm")
     jaws.update({s: GripperCommand.position(CLOSED_RAD, GRIP_CURRENT_MA) for s in SIDES})
-    tick(grasp, int(1.0 / sim.period))
-    gr.tell_servo()
-    tick(grasp, int(0.2 / sim.period))
+    tick(grasp, int(1.2 / sim.period))
     c = gr.contacts()
     say("closed: " + ", ".join(f"{s} jaw {gr.jaw(s):.3f} rad, {gr.tau[s]:.2f} N*m, contact "
                                f"moving={c[s][0]} fixed={c[s][1]}" for s in SIDES))

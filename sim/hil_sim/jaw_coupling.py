@@ -10,11 +10,13 @@ which the host's gripper driver talks to over its pty. :class:`JawCoupling` join
   servo's control table — torque enable and operating mode, goal position and the current ceiling
   (min(goal current, current limit)) — as the servo's position loop saturated at that current,
   times the motor's torque constant, and writes it to the MuJoCo jaw.
-* The jaw angle is MuJoCo's. When the MuJoCo jaw stalls on the box, the emulated servo gets that
-  angle as its object (``place_object``) so its present current rises and the host driver reports
-  ``gripping`` as it would on the robot: :meth:`JawCoupling.tell_servo` once (the grip demo's
-  scripted sequence), :meth:`JawCoupling.follow_contacts` continuously (``yor sim``: the object is
-  placed when the moving jaw touches the box and has stopped, and removed when it lets go).
+* The jaw is MuJoCo's, and only MuJoCo's: each servo's ``external_plant`` is this coupling, so
+  the servo reports the MuJoCo jaw's angle and velocity and the current its position loop draws
+  here (at the ceiling while the jaw is stalled on the box: the host driver reports
+  ``gripping`` as it would on the robot), and where the servo's Bus Watchdog stops it (goal =
+  present position) is where the MuJoCo jaw is. (Before, the servo's own jaw model ran beside
+  MuJoCo's: a watchdog stop aimed the MuJoCo jaw at the servo's angle, which lagged the moving
+  jaw, and pulled it back.)
 
 The servo's position loop is lumped: the emulator's 10000 mA/rad is softened here so a 200 Hz
 zero-order hold of the torque (the grip demo's 5 ms control tick) stays stable.
@@ -22,7 +24,7 @@ zero-order hold of the torque (the grip demo's 5 ms control tick) stays stable.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 
 import mujoco
 
@@ -37,9 +39,6 @@ SERVO_MODEL = "XM430-W350"
 TORQUE_N_M_PER_A = 4.1 / 2.3
 POSITION_GAIN_MA_PER_RAD = 3000.0
 VELOCITY_GAIN_MA_PER_RAD_S = 20.0
-STALL_SPEED_RADPS = 0.05  # follow_contacts: a jaw slower than this on the box has stalled...
-STALL_CHECKS = 3  # ... for this many calls in a row
-REPLACE_RAD = 0.005  # a stalled jaw this far from where its object was placed: placed anew
 BOX_BODY = "box"
 
 
@@ -87,16 +86,23 @@ class JawCoupling:
             self.jaw_qpos[s], self.jaw_dof[s] = _jaw_joint(m, s)
         self.tau: dict[str, float] = {s: 0.0 for s in SIDES}
         """The jaw torque last written [N*m] (closing < 0)."""
+        self.current_ma: dict[str, float] = {s: 0.0 for s in SIDES}
+        """The position loop's motor current at the last update [mA] (closing < 0)."""
         self.torque_on: dict[str, bool] = {s: False for s in SIDES}
         """The servo's torque enable (in current-based position mode) at the last update."""
-        self.object_placed: dict[str, bool] = {s: False for s in SIDES}
-        """follow_contacts: the servo has the box as its object."""
-        self._placed_rad: dict[str, float] = {s: 0.0 for s in SIDES}
-        self._still: dict[str, int] = {s: 0 for s in SIDES}
         self.moving_geom = {s: _gid(m, f"{s}_moving_jaw_col") for s in SIDES}
         self.fixed_geom = {s: _gid(m, f"{s}_fixed_jaw_col") for s in SIDES}
         box = int(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, BOX_BODY))
         self.box_geoms = {i for i in range(m.ngeom) if int(m.geom_bodyid[i]) == box}
+        for s in SIDES:
+            servo = bus.servo(self.ids[s])
+            closing = 1.0 if servo.jaw.close_direction >= 0 else -1.0
+            servo.external_plant = self._plant_of(s, closing)
+
+    def _plant_of(self, side: str, closing: float) -> Callable[[], tuple[float, float, float]]:
+        def plant() -> tuple[float, float, float]:  # the servo's jaw: MuJoCo's
+            return self.jaw(side), self.jaw_velocity(side), closing * self.current_ma[side]
+        return plant
 
     def jaw(self, side: str) -> float:
         """The MuJoCo jaw's angle [rad] (0 = closed)."""
@@ -118,6 +124,7 @@ class JawCoupling:
                       and get(g.ADDR_OPERATING_MODE) == g.MODE_CURRENT_BASED_POSITION)
                 if not on:
                     self.torque_on[s] = False
+                    self.current_ma[s] = 0.0
                     if self.tau[s] != 0.0:
                         self.tau[s] = 0.0
                         self.world.set_gripper_torque(s, 0.0)  # type: ignore[arg-type]
@@ -135,6 +142,7 @@ class JawCoupling:
                       - VELOCITY_GAIN_MA_PER_RAD_S * omega)
             current = max(-ceiling, min(ceiling, demand))
             self.torque_on[s] = True
+            self.current_ma[s] = current
             self.tau[s] = current / 1000.0 * TORQUE_N_M_PER_A
             self.world.set_gripper_torque(s, self.tau[s])  # type: ignore[arg-type]
 
@@ -155,35 +163,8 @@ class JawCoupling:
                         out[s][1] = True
         return {s: (v[0], v[1]) for s, v in out.items()}
 
-    def tell_servo(self) -> None:
-        """A MuJoCo jaw stalled on the box: the emulated servo gets it as its object."""
-        for s, (moving, _fixed) in self.contacts().items():
-            if moving:
-                self.bus.place_object(self.ids[s], self.jaw(s))
-
-    def follow_contacts(self) -> None:
-        """Continuously (every ~10 ms): a moving jaw on the box that has stayed still for
-        ``STALL_CHECKS`` calls is the servo's object, placed at the jaw's angle (placed again
-        when the stalled angle moved by more than ``REPLACE_RAD``); a jaw off the box has none."""
-        for s, (moving, _fixed) in self.contacts().items():
-            if moving and abs(self.jaw_velocity(s)) < STALL_SPEED_RADPS:
-                self._still[s] += 1
-                angle = self.jaw(s)
-                if self._still[s] >= STALL_CHECKS and (
-                        not self.object_placed[s]
-                        or abs(angle - self._placed_rad[s]) > REPLACE_RAD):
-                    self.bus.place_object(self.ids[s], angle)
-                    self.object_placed[s] = True
-                    self._placed_rad[s] = angle
-                continue
-            self._still[s] = 0
-            if not moving and self.object_placed[s]:
-                self.bus.remove_object(self.ids[s])
-                self.object_placed[s] = False
-
 
 __all__ = [
-    "POSITION_GAIN_MA_PER_RAD", "REPLACE_RAD", "SERVO_MODEL", "SIDES", "STALL_CHECKS",
-    "STALL_SPEED_RADPS", "TORQUE_N_M_PER_A",
+    "POSITION_GAIN_MA_PER_RAD", "SERVO_MODEL", "SIDES", "TORQUE_N_M_PER_A",
     "VELOCITY_GAIN_MA_PER_RAD_S", "JawCoupling", "jaw_servos",
 ]

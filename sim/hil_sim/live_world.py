@@ -56,7 +56,6 @@ from hil_sim.spark.base import EmulatedBase
 from hil_sim.truth import Truth
 
 TRUTH_PERIOD_S = 0.01  # 100 Hz
-CONTACT_PERIOD_S = 0.01  # the jaws' stall check on the box
 SAMPLE_PERIOD_S = 0.002  # the sensors' view of the world: 500 Hz
 LIFT_READ_PERIOD_S = 0.01  # the Pico's truth file (rewritten every 20 ms)
 PERIOD_S = 0.001  # one step per millisecond of the wall clock
@@ -193,7 +192,6 @@ class LiveWorld:
         self.lift_reading: LiftReading | None = None
         self._next_lift = -math.inf
         self._next_truth = -math.inf
-        self._next_contact = -math.inf
         self._next_sample = -math.inf
         self.latest: Truth | None = None
         self.sample: WorldSample | None = None
@@ -233,9 +231,6 @@ class LiveWorld:
         fresh: Truth | None = None
         with arms.lock:
             t = arms.time_s
-            if t >= self._next_contact:
-                self._next_contact = t + CONTACT_PERIOD_S
-                self.jaws.follow_contacts()
             wall = self.clock()
             if t >= self._next_sample:  # for the sensors (the SLAM interpolates between them)
                 self._next_sample = t + SAMPLE_PERIOD_S

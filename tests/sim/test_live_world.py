@@ -141,7 +141,7 @@ def _command(dxl: EmulatedDynamixelBus, side: str, goal_rad: float, current_ma: 
     _write(dxl, side, g.ADDR_GOAL_POSITION, round(goal_rad / g.RAD_PER_TICK) + 2048, 4)
 
 
-def test_the_servos_control_table_moves_the_mujoco_jaw_and_a_stalled_jaw_is_its_object() -> None:
+def test_the_servos_control_table_moves_the_mujoco_jaw_and_reports_it_squeezing_the_box() -> None:
     world = ArmWorld()
     m, d = world.model, world.data
     m.opt.gravity[:] = 0.0  # the arms stay at home unpowered; the box floats where it is put
@@ -150,13 +150,11 @@ def test_the_servos_control_table_moves_the_mujoco_jaw_and_a_stalled_jaw_is_its_
     jaws = JawCoupling(world, dxl, IDS)
 
     def run(seconds: float) -> None:  # as the live world does it
-        for k in range(round(seconds / 0.001)):
+        for _ in range(round(seconds / 0.001)):
             jaws.update()
             world.step()
             t[0] += 0.001
             dxl.advance(t[0])
-            if k % 10 == 0:
-                jaws.follow_contacts()
 
     run(0.05)
     assert jaws.tau == {"left": 0.0, "right": 0.0}  # torque off: the jaw is free
@@ -189,21 +187,71 @@ def test_the_servos_control_table_moves_the_mujoco_jaw_and_a_stalled_jaw_is_its_
     run(1.0)
     servo = dxl.servo(IDS["left"])
     assert jaws.contacts()["left"] == (True, True)  # the wall pinched between both jaws
-    assert jaws.object_placed == {"left": True, "right": False}
-    assert servo.object_rad is not None and servo.object_rad > 0.01  # stopped on the wall
-    assert servo.object_rad == pytest.approx(jaws.jaw("left"), abs=0.01)
-    assert servo.theta_rad > 0.0 and servo.current_ma > 400.0  # squeezing the wall, not closed
+    assert jaws.jaw("left") > 0.01  # stopped on the wall, not closed
+    # What the servo reports is the MuJoCo jaw, and the current of a loop held at its ceiling.
+    servo.publish(t[0])
+    present = servo._get(g.ADDR_PRESENT_POSITION)
+    assert (present - 2048) * g.RAD_PER_TICK == pytest.approx(jaws.jaw("left"), abs=0.002)
+    unit = servo.model.current_unit_ma
+    assert unit is not None
+    # Squeezing: near the 450 mA ceiling, in the closing direction (negative ticks).
+    assert -servo._get(g.ADDR_PRESENT_CURRENT) * unit > 400.0
     # The servo's position loop, limited by the 450 mA ceiling (4.1 N*m at 2.3 A).
     assert -0.45 * 4.1 / 2.3 - 1e-9 <= jaws.tau["left"] < -0.5
-    assert dxl.servo(IDS["right"]).object_rad is None  # closed on nothing
-    assert jaws.jaw("right") < 0.0
-    # Let go: open, the box taken away -> no object any more.
+    assert jaws.jaw("right") < 0.0  # closed on nothing
+    # Let go: open, the box taken away.
     _command(dxl, "left", 0.4, 600.0)
     d.qpos[qa:qa + 3] = (0.0, 2.0, 0.5)
     mujoco.mj_forward(m, d)
     run(0.3)
-    assert jaws.object_placed["left"] is False and servo.object_rad is None
     assert jaws.jaw("left") == pytest.approx(0.4, abs=0.01)
+    servo.publish(t[0])
+    assert abs(servo._get(g.ADDR_PRESENT_CURRENT) * unit) < 100.0
+
+
+def test_a_bus_watchdog_stop_holds_the_mujoco_jaw_where_it_is() -> None:
+    """A dead host mid-motion: the servo's Bus Watchdog sets its goal to its present position,
+    which is the MuJoCo jaw's, so the jaw stops where it was and is not pulled back."""
+    world = ArmWorld()
+    world.model.opt.gravity[:] = 0.0
+    t = [0.0]
+    dxl = EmulatedDynamixelBus(jaw_servos(world, IDS), clock=lambda: t[0])
+    jaws = JawCoupling(world, dxl, IDS)
+    servo = dxl.servo(IDS["left"])
+
+    def run(seconds: float, trace: list[float] | None = None) -> None:
+        for _ in range(round(seconds / 0.001)):
+            if trace is None:
+                servo.note_instruction(t[0])  # the host polls it
+            jaws.update()
+            world.step()
+            t[0] += 0.001
+            dxl.advance(t[0])
+            if trace is not None:
+                trace.append(jaws.jaw("left"))
+
+    _write(dxl, "left", g.ADDR_OPERATING_MODE, g.MODE_CURRENT_BASED_POSITION, 1)
+    _write(dxl, "left", g.ADDR_BUS_WATCHDOG, 1, 1)  # 20 ms
+    _write(dxl, "left", g.ADDR_TORQUE_ENABLE, 1, 1)
+    _command(dxl, "left", 1.0, 600.0)
+    servo.note_instruction(t[0])
+    run(0.4)
+    _command(dxl, "left", -0.1, 600.0)  # close; then the host goes silent
+    servo.note_instruction(t[0])
+    trace: list[float] = []
+    run(0.5, trace)
+    assert servo.watchdog_fired_s is not None
+    fired = round((servo.watchdog_fired_s - (t[0] - 0.5)) / 0.001)
+    assert 20 <= fired <= 30  # 20 ms after the last instruction
+    assert trace[0] - trace[fired] > 0.1  # it was closing fast when the watchdog fired
+    at_stop = trace[fired]
+    after = trace[fired:]
+    # Within 50 ms the jaw is at rest within 0.03 rad of where it was; never pulled back open.
+    # It stops within 0.1 rad (the jaw's momentum against the 600 mA ceiling) and rests within
+    # 0.03 rad of where it was (the loop's error against the jaw's return spring).
+    assert all(abs(q - at_stop) < 0.1 for q in after)
+    assert all(abs(q - at_stop) < 0.03 for q in after[-100:])
+    assert abs(jaws.jaw_velocity("left")) < 0.01
 
 
 # -- the sensors, into a real runtime -------------------------------------------------------------

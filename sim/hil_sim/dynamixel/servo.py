@@ -101,6 +101,13 @@ class EmulatedServo:
                 11.1 if "XL430" in model.name else 12.0)
         self.input_voltage_v = input_voltage_v
         self.object_rad: float | None = None
+        self.external_plant: Callable[[], tuple[float, float, float]] | None = None
+        """Set by a simulator that moves the jaw itself (:class:`hil_sim.jaw_coupling.
+        JawCoupling`: the MuJoCo jaw, driven by this servo's position loop): ``step`` then takes
+        the jaw angle [rad], its velocity [rad/s] and the motor current [mA, closing positive]
+        from it instead of its own jaw model, so what the servo reports, and where its Bus
+        Watchdog stops, is that jaw. ``object_rad`` is then unused (the object is in that
+        simulation)."""
         self.theta_rad = self.jaw.initial_rad
         self.velocity_rad_s = 0.0
         self.current_ma = 0.0
@@ -329,6 +336,14 @@ class EmulatedServo:
         return limit
 
     def step(self, dt: float) -> None:
+        if self.external_plant is not None:
+            self.theta_rad, self.velocity_rad_s, self.current_ma = self.external_plant()
+        else:
+            self._move_own_jaw(dt)
+        self._protect(dt)
+
+    def _move_own_jaw(self, dt: float) -> None:
+        """The jaw model: free motion, the object, the current (when no external plant)."""
         jaw = self.jaw
         d = 1 if jaw.close_direction >= 0 else -1
         s = d * self.theta_rad
@@ -379,7 +394,10 @@ class EmulatedServo:
             target = math.copysign(jaw.friction_ma * min(1.0, abs(v) / 0.3), v) if v else 0.0
             self.current_ma += (target - self.current_ma) * alpha
         self.theta_rad = d * s
-        # Protection: overload, overheating, input voltage.
+
+    def _protect(self, dt: float) -> None:
+        """Overload, overheating, input voltage: latched hardware errors (torque off)."""
+        jaw = self.jaw
         if abs(self.current_ma) >= jaw.overload_fraction * self._max_current_ma():
             self._overload_s += dt
             if self._overload_s >= jaw.overload_time_s:
