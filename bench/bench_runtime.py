@@ -114,8 +114,8 @@ def serve_loop_stats(path: Path) -> None:
             tmp.write_text(json.dumps({"tag": tag, "loops": loops}))
             tmp.replace(path)
 
-    def started(self: Any) -> None:
-        start(self)
+    def started(self: Any, *args: Any, **kwargs: Any) -> None:
+        start(self, *args, **kwargs)
         threading.Thread(target=serve, args=(self,), daemon=True, name=LOOPS_THREAD).start()
 
     robot.RobotRuntime.start = started

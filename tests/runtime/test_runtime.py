@@ -19,9 +19,11 @@ import time
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from yor_host.runtime.lock import LockHeldError, SingleInstanceLock, default_lock_path
-from yor_host.runtime.loop import FixedRateLoop, LoopStats, percentile
+from yor_host.runtime.loop import FixedRateLoop, LoopStats, order_statistics, percentile
 from yor_host.runtime.signals import ShutdownSignals
 
 
@@ -140,6 +142,17 @@ def test_stats_before_any_step_and_validation() -> None:
     assert percentile([], 50) != percentile([], 50)  # nan
     assert percentile([1.0, 2.0, 3.0, 4.0], 50) == 2.0
     assert percentile([float(i) for i in range(1, 101)], 99) == 99.0
+
+
+@given(st.lists(st.floats(0.0, 1.0), max_size=300),
+       st.lists(st.sampled_from([0, 1, 50, 99, 99.9, 100]), min_size=1, max_size=4))
+def test_the_loops_order_statistics_equal_the_sorted_percentiles(values: list[float],
+                                                                 qs: list[float]) -> None:
+    expected = [percentile(sorted(values), q) for q in qs]
+    got = order_statistics(values, qs)
+    assert len(got) == len(expected)
+    assert all((math.isnan(a) and math.isnan(b)) or a == b for a, b in zip(got, expected,
+                                                                           strict=True))
 
 
 def test_the_ring_buffer_is_bounded() -> None:

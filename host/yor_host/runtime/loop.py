@@ -31,6 +31,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import Final
 
+import numpy as np
+
 log = logging.getLogger(__name__)
 
 DEFAULT_WINDOW: Final[int] = 10_000
@@ -105,6 +107,17 @@ def percentile(sorted_values: Sequence[float], q: float) -> float:
         return math.nan
     rank = math.ceil(q / 100.0 * n)
     return sorted_values[min(n - 1, max(0, rank - 1))]
+
+
+def order_statistics(values: Sequence[float], qs: Sequence[float]) -> list[float]:
+    """:func:`percentile` of ``values`` (unsorted) at each of ``qs``, by partial ordering
+    (``numpy.partition``: the same values as sorting, in linear time); nan when empty."""
+    n = len(values)
+    if n == 0:
+        return [math.nan] * len(qs)
+    ks = [min(n - 1, max(0, math.ceil(q / 100.0 * n) - 1)) for q in qs]
+    ranked = np.partition(np.asarray(values, dtype=np.float64), sorted(set(ks)))
+    return [float(ranked[k]) for k in ks]
 
 
 class FixedRateLoop:
@@ -217,26 +230,34 @@ class FixedRateLoop:
 
     # -- statistics ----------------------------------------------------------------------------
     def stats(self) -> LoopStats:
+        """The counters and the window's percentiles. The window is copied under the loop's
+        lock (a C-level copy, tens of microseconds for 10 000 samples) and ranked outside it,
+        so the loop is never held up by a reader."""
         with self._lock:
-            periods = sorted(self._periods)
-            steps = sorted(self._steps)
-            return LoopStats(
-                name=self.name,
-                target_period_s=self.period_s,
-                iterations=self._iterations,
-                overruns=self._overruns,
-                missed_deadlines=self._missed,
-                errors=self._errors,
-                samples=len(periods),
-                period_p50_s=percentile(periods, 50),
-                period_p99_s=percentile(periods, 99),
-                period_max_s=periods[-1] if periods else math.nan,
-                step_p50_s=percentile(steps, 50),
-                step_p99_s=percentile(steps, 99),
-                step_max_s=steps[-1] if steps else math.nan,
-                running=self._running,
-                last_error=self._last_error,
-            )
+            periods = list(self._periods)
+            steps = list(self._steps)
+            counters = (self._iterations, self._overruns, self._missed, self._errors,
+                        self._running, self._last_error)
+        iterations, overruns, missed, errors, running, last_error = counters
+        p50, p99, pmax = order_statistics(periods, (50, 99, 100))
+        s50, s99, smax = order_statistics(steps, (50, 99, 100))
+        return LoopStats(
+            name=self.name,
+            target_period_s=self.period_s,
+            iterations=iterations,
+            overruns=overruns,
+            missed_deadlines=missed,
+            errors=errors,
+            samples=len(periods),
+            period_p50_s=p50,
+            period_p99_s=p99,
+            period_max_s=pmax,
+            step_p50_s=s50,
+            step_p99_s=s99,
+            step_max_s=smax,
+            running=running,
+            last_error=last_error,
+        )
 
     # -- internals -----------------------------------------------------------------------------
     def _wait(self, dt_s: float) -> None:
