@@ -136,6 +136,14 @@ class ReconnectingBus(can.BusABC):
             self._last_rx = self._clock()
         return msg, False
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame waiting, never blocking (as ``can.BusABC.recv`` with a zero timeout,
+        which it uses when filters are set): a driver drains its bus every period, and the
+        base class's per-call bookkeeping was a third of the cost of a frame."""
+        if self._filters is not None:
+            return super().recv(timeout)
+        return self._recv_internal(timeout)[0]
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         inner = self._inner
         if inner is None:
