@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from runtime_rig import Devices, DynamixelProcess, start_devices
 
+from yor_host.api.runtime_link import measured_of
 from yor_host.commands import ArmCommand, LiftCommand, Source
 from yor_host.config import load_config
 from yor_host.kinematics.se2 import SE2
@@ -102,10 +103,21 @@ def test_runtime_enables_everything_commands_reach_devices_and_stop_leaves_them_
                                              rt.wiring.lift.errors, rt.events[-5:])  # type: ignore[union-attr]
             assert st["arm_left"]["ee_pose"] is not None and st["arm_left"]["tau_nm"] is not None
             assert st["nav"]["configured"] and st["nav"]["phase"] == "idle"
+            # The state message's measurements from the lean snapshot equal the full one's
+            # (both taken at one instant: the loops wait while this thread holds the lock).
+            with rt.lock:
+                lean, full = measured_of(rt), measured_of(rt, rt.state())
+            assert repr(lean) == repr(full)  # (numpy members: compared as printed)
+            assert lean.arms and lean.base is not None
+            assert set(rt.state(full=False)) < set(st)
             assert rt.feed_slam(SE2(0.0, 0.0, 0.0), rt.clock.now()) in (
                 "ok", "stale", "gated", "pose_quality")
             loops = st["loops"]
-            assert set(loops) == {"lift", "base", "arms", "nav", "costmap", "mapping"}
+            # Mapping and the live cost map run in the mapping worker's process when
+            # [nav] mapping_process is set (the shipped configuration), as loops otherwise.
+            worker = load_config().nav.mapping_process
+            assert set(loops) == {"lift", "base", "arms", "nav", "costmap"} | (
+                set() if worker else {"mapping"}), loops
             assert all(not st[n]["latched"] for n in SUBSYSTEMS), st
             q_stop = devs.arms.world.q("right").copy()
         assert rt.stop()  # idempotent after the context manager's stop

@@ -194,7 +194,7 @@ def measured_of(runtime: RobotRuntime, st: Mapping[str, Any] | None = None, *,
             raise BusyError(f"the runtime held its lock for more than {lock_timeout_s:.3f} s: "
                             "no state this time")
         runtime.lock.release()
-        st = runtime.state()
+        st = runtime.state(full=False)  # the measurements only: the link reads the rest
     lift = None
     ls = st.get("lift")
     if ls is not None and ls.get("height_m") is not None:

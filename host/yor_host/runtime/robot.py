@@ -763,11 +763,11 @@ class RobotRuntime:
         return ended
 
     # -- state ---------------------------------------------------------------------------------
-    def state(self) -> dict[str, Any]:
+    def state(self, full: bool = True) -> dict[str, Any]:
         """A snapshot for the state stream (:func:`yor_host.runtime.state.snapshot`)."""
         from yor_host.runtime.state import snapshot
 
-        return snapshot(self)
+        return snapshot(self, full)
 
     def device_status(self, name: str) -> tuple[bool, str]:
         """Whether subsystem ``name``'s device is present, and why not."""

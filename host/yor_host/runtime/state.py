@@ -63,15 +63,21 @@ def _floats(v: Iterable[float]) -> list[float | None]:
     return [float(x) if math.isfinite(x) else None for x in v]
 
 
-def snapshot(rt: RobotRuntime) -> dict[str, Any]:
+def snapshot(rt: RobotRuntime, full: bool = True) -> dict[str, Any]:
     """The state stream's snapshot of ``rt`` (the keys: the module docstring). Taken with the
-    runtime's lock held; the loops' statistics and the navigation's status outside it."""
+    runtime's lock held; the loops' statistics and the navigation's status outside it.
+
+    ``full=False``: only the measurements (each subsystem's measured members and ``nav``, none
+    of the supervisor's per-subsystem status, the e-stop or the loops), what the network
+    interface's 100 Hz state message takes from it (the supervisor's view it reads itself)."""
     with rt.locked() as now:
-        out: dict[str, Any] = {"t_s": now, "estop": {
-            "latched": rt.supervisor.estop.latched, "reason": rt.supervisor.estop.reason,
-            "inputs": {k: v for k, v in rt.supervisor.estop.inputs.items()}}}
+        out: dict[str, Any] = {"t_s": now}
+        if full:
+            out["estop"] = {
+                "latched": rt.supervisor.estop.latched, "reason": rt.supervisor.estop.reason,
+                "inputs": {k: v for k, v in rt.supervisor.estop.inputs.items()}}
         for name in rt.supervisor.subsystems():
-            out[name] = _common(rt, name, now)
+            out[name] = _common(rt, name, now) if full else {}
         w = rt.wiring
         if w.lift is not None and w.lift_driver is not None:
             tel = w.lift_driver.telemetry
@@ -97,7 +103,8 @@ def snapshot(rt: RobotRuntime) -> dict[str, Any]:
                 "effort_ma": gs.current_ma if gs is not None else None,
                 "goal_position_rad": gs.goal_position_rad if gs is not None else None,
                 "gripping": gs.gripping if gs is not None else None})
-    out["loops"] = loops_summary(rt, now)
+    if full:
+        out["loops"] = loops_summary(rt, now)
     out["nav"] = nav_state(rt)
     if rt.nav_stack is not None and "base" in out:
         out["base"]["fused_pose"] = pose_dict(rt.nav_stack.pose)
