@@ -107,6 +107,22 @@ def test_a_refusal_from_the_firmware_names_field_and_limit() -> None:
     assert sim.app.params == fwparams.defaults()
 
 
+def test_a_parameter_set_refused_for_the_boards_state_is_not_called_a_bad_parameter() -> None:
+    """A board busy moving (another host's session) refuses the parameter set with BAD_STATE:
+    the host says so and handshakes again, instead of blaming the first parameter."""
+    sim = LiftLockstep({"initial_position_m": 0.01}, seed=1)
+    sim.app.ctl.state = fwcontrol.MOVING  # busy: the firmware refuses new parameters
+    driver = LiftDriver(CFG.lift, open_transport=sim.link.host_end)
+    for _ in range(30):
+        driver.service(sim.now())
+        sim.sleep(0.01)
+        if driver.last_error:
+            break
+    assert not driver.ready
+    assert "did not take the parameter set: not allowed in this state" in driver.last_error
+    assert "rejected parameter" not in driver.last_error
+
+
 def test_refusal_frames_are_part_of_the_one_wire_definition() -> None:
     assert protocol.SIZES[protocol.REFUSAL] == (protocol.REFUSAL_SIZE, protocol.REFUSAL_SIZE)
     assert struct.calcsize(protocol.REFUSAL_FMT) == protocol.REFUSAL_SIZE

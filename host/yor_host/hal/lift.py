@@ -347,11 +347,14 @@ class LiftDriver:
                                f"({self.implementation}), parameters {self.expected_hash:08x}")
                 elif acked_seq in self.refusals:
                     self.last_error = f"lift firmware refused: {self.refusals[acked_seq]}"
-                else:
+                elif result == protocol.BAD_PARAM:
                     name = (fwparams.NAMES[detail] if detail < len(fwparams.NAMES)
                             else "parameter block")
                     self.last_error = (f"lift firmware rejected parameter {name}: check "
                                        "[lift] in robot.toml")
+                else:  # not the values: the board's state or the link (sent again shortly)
+                    self.last_error = ("lift firmware did not take the parameter set: "
+                                       f"{result_text(result)}; handshaking again")
             elif result == protocol.NO_LINK and self._session.ready:
                 # The board dropped the link (our silence, or its reset): handshake again.
                 self._note("board reports no session: handshaking again")
