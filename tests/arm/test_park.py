@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
-from yor_host.arm.model import YorModel
+from yor_host.arm.model import YorModel, default_model_path
 from yor_host.config.arms import JointLimits
 from yor_host.safety import park as pk
 
@@ -65,14 +66,60 @@ def test_the_approach_and_the_working_poses_are_clear_of_the_rests(ym: YorModel)
             assert ym.check_self_collision(q, q * MIRROR, lift) == [], (q, lift)
 
 
+def potential_gradient(side: str, q_arm: np.ndarray, lift_m: float = 0.0,
+                       h: float = 1e-6) -> np.ndarray:
+    """dV/dq [N*m] of the arm's joints by central differences of the potential energy
+    V = -sum(m_b * g . com_b) over every body: the torques that hold the arm against gravity.
+
+    An independent route to YorModel.gravity_torques (which uses MuJoCo's recursive
+    Newton-Euler, mj_rne): a fresh MjModel from the same MJCF, only forward kinematics
+    (mj_kinematics) and the model's body masses and centres of mass."""
+    m = mujoco.MjModel.from_xml_path(str(default_model_path()))
+    d = mujoco.MjData(m)
+
+    def qadr(joint: str) -> int:
+        return int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)])
+
+    arm = [qadr(f"{side}_joint{k}") for k in range(1, 7)]
+    d.qpos[qadr("lift")] = lift_m
+
+    def energy(q: np.ndarray) -> float:
+        d.qpos[arm] = q
+        mujoco.mj_kinematics(m, d)
+        return float(-np.sum(m.body_mass * (d.xipos @ m.opt.gravity)))
+
+    grad = np.empty(6)
+    for j in range(6):
+        dq = np.zeros(6)
+        dq[j] = h
+        grad[j] = (energy(q_arm + dq) - energy(q_arm - dq)) / (2.0 * h)
+    return grad
+
+
 @pytest.mark.parametrize("side", ["left", "right"])
 def test_gravity_at_the_park_pose_is_what_the_rest_carries(ym: YorModel, side: str) -> None:
-    """g(q) [N*m] at the park pose: J2, J3, J5 load the pads; J1, J4, J6 carry < 0.15 N*m."""
-    g = ym.gravity_torques(side, pk.park_pose(side))
-    np.testing.assert_allclose(np.abs(g), [0.116, 1.2, 3.305, 0.102, 1.025, 0.092], atol=0.01)
+    """g(q) [N*m] at the park pose: J2, J3, J5 load the pads; J1, J4, J6 carry < 0.15 N*m.
+
+    The expectation is the gradient of the potential energy (above), not the implementation's
+    own numbers: they agree within 1e-5 N*m (the differences' rounding is ~1e-8 N*m)."""
+    q = pk.park_pose(side)
+    g = ym.gravity_torques(side, q)
+    np.testing.assert_allclose(g, potential_gradient(side, q), rtol=0, atol=1e-5)
+    assert np.all(np.abs(g[[1, 2, 4]]) > 0.5)  # the rest carries these
     assert np.all(np.abs(g[[0, 3, 5]]) < 0.15)
     # The same for any lift travel (the rest moves with the lift).
-    np.testing.assert_allclose(ym.gravity_torques(side, pk.park_pose(side), 0.6), g, atol=1e-9)
+    np.testing.assert_allclose(ym.gravity_torques(side, q, 0.6), g, atol=1e-9)
+    np.testing.assert_allclose(potential_gradient(side, q, 0.6), g, rtol=0, atol=1e-5)
+
+
+@pytest.mark.parametrize("side", ["left", "right"])
+def test_gravity_torques_are_the_potential_gradient_at_the_working_poses(ym: YorModel,
+                                                                        side: str) -> None:
+    mirror = MIRROR if side == "right" else np.ones(6)
+    for q in (HOME, *map(np.array, DEMO)):
+        qs = q * mirror
+        np.testing.assert_allclose(ym.gravity_torques(side, qs), potential_gradient(side, qs),
+                                   rtol=0, atol=1e-5, err_msg=str(qs))
 
 
 def test_allowed_rest_contacts_keeps_everything_else() -> None:

@@ -143,12 +143,14 @@ def policy_sim():  # type: ignore[no-untyped-def]
     s.close()
 
 
-@given(vx=st.floats(allow_nan=True, allow_infinity=True),
-       vy=st.floats(allow_nan=True, allow_infinity=True),
-       w=st.floats(allow_nan=True, allow_infinity=True),
-       source=st.sampled_from(list(Source)))
+speeds = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-2.0, 2.0))
+
+
+@given(vx=speeds, vy=speeds, w=speeds, source=st.sampled_from(list(Source)))
 def test_the_caps_hold_for_every_input(policy_sim: BaseSim, vx: float, vy: float, w: float,
                                        source: Source) -> None:
+    """Every step, and at steady state: the acceleration limits cannot mask a missing cap, so
+    the request is held until the ramp is over, then the output must be the capped request."""
     s = policy_sim
     cmd = ChassisSpeeds(vx, vy, w)
     try:
@@ -157,12 +159,21 @@ def test_the_caps_hold_for_every_input(policy_sim: BaseSim, vx: float, vy: float
         assert not all(math.isfinite(v) for v in (vx, vy, w))
         assert e.field in ("vx_mps", "vy_mps", "omega_radps")
         return
-    out, _changes = s.sub.limit(cmd, 0.0, s.period, True, source)
-    cap = CFG.base.nav_v_max_mps if source is Source.NAVIGATION else CFG.base.v_max_mps
-    assert math.hypot(out.vx_mps, out.vy_mps) <= cap + 1e-9
-    yaw = (CFG.base.nav_yaw_rate_max_radps if source is Source.NAVIGATION
-           else CFG.base.yaw_rate_max_radps)
-    assert abs(out.omega_radps) <= yaw + 1e-9
+    b = CFG.base
+    nav = source is Source.NAVIGATION
+    cap = b.nav_v_max_mps if nav else b.v_max_mps
+    yaw = b.nav_yaw_rate_max_radps if nav else b.yaw_rate_max_radps
+    # Long enough to ramp from rest to either cap at the configured accelerations, and more.
+    steps = math.ceil(max(cap / b.accel_max_mps2, yaw / b.yaw_accel_max_radps2) / s.period) + 3
+    for k in range(steps):
+        out, _changes = s.sub.limit(cmd, k * s.period, s.period, k == 0, source)
+        assert math.hypot(out.vx_mps, out.vy_mps) <= cap + 1e-9
+        assert abs(out.omega_radps) <= yaw + 1e-9
+    norm = math.hypot(vx, vy)
+    scale = 1.0 if norm <= cap else cap / norm  # the norm is capped, the direction kept
+    assert out.vx_mps == pytest.approx(vx * scale, abs=1e-9)
+    assert out.vy_mps == pytest.approx(vy * scale, abs=1e-9)
+    assert out.omega_radps == pytest.approx(max(-yaw, min(yaw, w)), abs=1e-9)
 
 
 def test_the_base_refuses_to_enable_until_verified_and_when_verification_fails() -> None:

@@ -400,19 +400,27 @@ def test_any_voltages_keep_the_state_finite_and_physical(
         assert abs(r.drive_voltage_v) <= plant.bus_voltage_v + 1e-9
 
 
-def test_step_cost_is_reported(capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_worst_case_keeps_the_clock_and_stays_finite_at_every_step_size(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """Modules fighting at full voltage, stepped at 1, 2 and 20 ms: the plant's clock exact and
+    its state finite. The step's cost is printed for information (~30-60x real time here); speed
+    is measured by the benchmarks, never asserted in a test."""
     plant = SwervePlant(seed=1)
     plant.reset(module_headings_rad=[0.0, QUARTER, 0.0, -QUARTER])  # fighting: the worst case
     plant.set_voltages([12.0] * 4, [3.0, -3.0, 3.0, -3.0])
     lines = []
+    simulated = 0.0
     for dt in (0.001, 0.002, 0.02):
         samples = []
         for _ in range(200):
             t0 = time.perf_counter()
             plant.step(dt)
             samples.append(time.perf_counter() - t0)
+            simulated += dt
         med = statistics.median(samples)
         lines.append(f"step({dt * 1e3:g} ms): median {med * 1e6:.0f} us "
                      f"({dt / med:.0f}x real time)")
+        assert plant.time_s == pytest.approx(simulated, rel=1e-12)
+        assert state_is_finite(plant)
     with capsys.disabled():
         print("\nswerve plant " + "; ".join(lines))
