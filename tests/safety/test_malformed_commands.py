@@ -86,3 +86,22 @@ def test_a_malformed_arm_command_is_refused_and_the_arm_holds(arms: Any,
     assert np.max(np.abs(np.asarray(sim.drivers["left"].state.q) - q1)) < 2e-3
     assert np.max(np.abs(q1 - np.asarray(target))) > 0.05  # it did not go on to the target
     assert sim.sup.state("arm_left").value == "enabled"  # refused input is not a fault
+
+
+def test_a_joint_target_outside_the_joint_limits_is_refused_naming_joint_and_limit(
+        arms: Any) -> None:
+    """Finite, well formed, and beyond a joint's limit (the tighter of the SDK's and the model's):
+    refused at submission naming the joint and the limit; nothing of it reaches the arm."""
+    sim = arms
+    lim = sim.subs["left"].controller.limits
+    q0 = [float(x) for x in sim.drivers["left"].state.q]
+    for j, past in ((2, lim.q_max[2] + 0.05), (0, lim.q_min[0] - 0.05)):
+        bad = list(q0)
+        bad[j] = float(past)
+        with pytest.raises(CommandError) as e:
+            sim.sup.submit(Source.TELEOP, "arm_left", ArmCommand.joint(tuple(bad)), sim.t)
+        assert e.value.field == f"q[{j}] (joint {j + 1})"
+        assert "outside the joint limits" in str(e.value) and f"{lim.q_max[j]:.4f}" in str(e.value)
+    inside = list(q0)
+    inside[0] += 0.05  # a target within every limit, near where the arm is: accepted
+    sim.sup.submit(Source.TELEOP, "arm_left", ArmCommand.joint(tuple(inside)), sim.t)
