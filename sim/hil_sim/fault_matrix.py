@@ -383,8 +383,12 @@ class SoakResult:
 
 
 def run_soak(cfg: RobotConfig, sim_s: float = 3600.0, seed: int = 0,
-             progress: Callable[[str], None] | None = None) -> SoakResult:
-    """Randomized commands from every source with faults at random, in lock-step, for sim_s."""
+             progress: Callable[[str], None] | None = None, *,
+             track_memory: bool = True) -> SoakResult:
+    """Randomized commands from every source with faults at random, in lock-step, for sim_s.
+
+    ``track_memory``: measure the memory growth with tracemalloc (it makes the soak about six
+    times slower; without it the memory figures stay 0 and the run is otherwise the same)."""
     rng = random.Random(seed)
     run = LiftRun(cfg, seed)
     s = run.s
@@ -394,7 +398,8 @@ def run_soak(cfg: RobotConfig, sim_s: float = 3600.0, seed: int = 0,
                                              and f.kind == "operator_silent")]
     active: FaultSpec | SupervisorFault | None = None
     fault_until = 0.0
-    tracemalloc.start()
+    if track_memory:
+        tracemalloc.start()
     gc.collect()
     base_mem = 0.0
     next_report = 0.0
@@ -447,10 +452,11 @@ def run_soak(cfg: RobotConfig, sim_s: float = 3600.0, seed: int = 0,
             res.ticks += 1
             if res.ticks % 5000 == 0:
                 res.unsafe.extend(run.check())
-                current, _peak = tracemalloc.get_traced_memory()
-                if base_mem == 0.0:
-                    base_mem = current / 1e6
-                res.memory_growth_mb = current / 1e6 - base_mem
+                if track_memory:
+                    current, _peak = tracemalloc.get_traced_memory()
+                    if base_mem == 0.0:
+                        base_mem = current / 1e6
+                    res.memory_growth_mb = current / 1e6 - base_mem
             if progress is not None and now - start >= next_report:
                 progress(f"soak: {now - start:.0f}/{sim_s:.0f} s simulated, "
                          f"{res.faults_injected} faults, unsafe {len(res.unsafe)}")
@@ -458,7 +464,8 @@ def run_soak(cfg: RobotConfig, sim_s: float = 3600.0, seed: int = 0,
     except Exception as e:  # a crash is a finding, reported with the figures so far
         res.crashed = f"{type(e).__name__}: {e}"
     res.unsafe.extend(run.check())
-    _cur, peak = tracemalloc.get_traced_memory()
-    res.peak_memory_mb = peak / 1e6
-    tracemalloc.stop()
+    if track_memory:
+        _cur, peak = tracemalloc.get_traced_memory()
+        res.peak_memory_mb = peak / 1e6
+        tracemalloc.stop()
     return res

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from background import background
 
 from hil_sim.fault_matrix import LIFT_FAULTS, run_matrix, run_soak
 from yor_host.config import load_config
@@ -10,9 +11,12 @@ from yor_host.config import load_config
 CFG = load_config()
 
 
+MATRIX = background("lift_matrix", run_matrix, CFG, trials=3, seed=11)  # tests/background.py
+
+
 @pytest.fixture(scope="module")
 def rows():  # type: ignore[no-untyped-def]
-    return {r.fault: r.to_dict() for r in run_matrix(CFG, trials=3, seed=11)}
+    return {r.fault: r.to_dict() for r in MATRIX.result()}
 
 
 def test_every_fault_is_in_the_matrix(rows) -> None:  # type: ignore[no-untyped-def]
@@ -52,7 +56,8 @@ def test_host_death_stops_the_motor_within_the_link_timeout(rows) -> None:  # ty
 
 
 def test_a_short_soak_is_clean() -> None:
-    r = run_soak(CFG, sim_s=120.0, seed=3)
+    # Without tracemalloc (six times slower); the memory growth is the hour's check, below.
+    r = run_soak(CFG, sim_s=120.0, seed=3, track_memory=False)
     assert r.crashed == ""
     assert r.unsafe == []
     assert r.faults_injected >= 1 and r.commands > 1000 and r.refused > 0

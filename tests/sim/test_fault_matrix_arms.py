@@ -10,11 +10,10 @@ last MIT command, holding 16.4 mm from the pose at the fault); creep once stoppe
 
 from __future__ import annotations
 
-import logging
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from background import background
 
 from hil_sim.fault_matrix_arms import ARM_FAULTS, ArmRow, ArmTap, run_arms_matrix
 from yor_host.config import load_config
@@ -31,13 +30,14 @@ SETTLED_MAX_MM = {"feedback_loss": 5.0, "error_status": 5.0, "estop_software": 5
 CREEP_MAX_MM = 3.0
 
 
+MATRIX = background("arms_matrix", run_arms_matrix, CFG, trials=1, seed=0)  # tests/background.py
+
+
 @pytest.fixture(scope="module")
-def rows() -> Iterator[dict[str, dict[str, Any]]]:
-    logging.getLogger("yor_host.safety").setLevel(logging.ERROR)
-    result = run_arms_matrix(CFG, trials=1, seed=0)
+def rows() -> dict[str, dict[str, Any]]:
+    result = MATRIX.result()
     assert all(isinstance(r, ArmRow) and r.subsystem == "arm_left" for r in result)
-    yield {r.fault: r.to_dict() for r in result}
-    logging.getLogger("yor_host.safety").setLevel(logging.NOTSET)
+    return {r.fault: r.to_dict() for r in result}
 
 
 def test_every_arm_fault_is_in_the_matrix(rows: dict[str, dict[str, Any]]) -> None:

@@ -1,18 +1,30 @@
 """``yor faults`` for the swerve base: every fault ends in the base's stop (or, where the design
 tolerates it, keeps driving safely), no unsafe frame leaves the host, latched faults stay
-latched."""
+latched; issue 12's rows: a bus that recovers mid-stop, a clock running backwards, a reset from
+a source that is not the operator, stale lift telemetry."""
 
 from __future__ import annotations
 
-import logging
+import dataclasses
 import math
-from collections.abc import Iterator
 from typing import Any
 
 import can
 import pytest
+from background import background
 
-from hil_sim.fault_matrix_base import BASE_FAULTS, BaseRow, CanTap, run_base_matrix
+from hil_sim.fault_matrix_base import (
+    BASE_FAULTS,
+    BASE_FAULTS_BY_NAME,
+    FAULT_HOLD_S,
+    RISE_TOL_MPS,
+    SPEED_MARGIN,
+    TOL_MPS,
+    BaseRow,
+    CanTap,
+    run_base_matrix,
+    run_base_trial,
+)
 from yor_host.config import load_config
 from yor_host.hal import spark_frames as sf
 from yor_host.hal.spark import heartbeat_message
@@ -21,29 +33,76 @@ from yor_host.kinematics.swerve import SwerveKinematics
 
 CFG = load_config()
 STOPS = ("host_killed", "command_stream_stops", "module_silent", "feedback_silenced", "bus_off",
-         "swapped_id_drive_azimuth", "estop_software")
+         "swapped_id_drive_azimuth", "estop_software", "bus_off_recovery", "clock_backwards",
+         "reset_by_non_operator")
 KEEPS_DRIVING = ("can_delay", "can_duplication")  # within what the design tolerates
 LATCHES = ("host_killed", "module_silent", "feedback_silenced", "bus_off",
-           "swapped_id_drive_azimuth", "estop_software")
+           "swapped_id_drive_azimuth", "estop_software", "bus_off_recovery",
+           "reset_by_non_operator")
 KNOWN_GAP = "swapped_id_drive_azimuth"  # see test_a_run_time_drive_azimuth_swap_stops
 
 
+SEED = 5
+
+
+# The fork check: one fault twice, forked with the others and, last, on in the start's own
+# process (see test_a_forked_trial_is_the_trial_run_on_in_the_start_itself).
+TWIN_OF = "command_stream_stops"
+TWIN = dataclasses.replace(BASE_FAULTS_BY_NAME[TWIN_OF], name=f"{TWIN_OF}_in_process")
+
+
+# Every fault once (`yor faults`: 5 trials), each continuing from a fork of the one start; on
+# the suite's background worker (tests/background.py).
+MATRIX = background("base_matrix", run_base_matrix, CFG, trials=1, seed=SEED,
+                    faults=(*BASE_FAULTS, TWIN))
+
+
 @pytest.fixture(scope="module")
-def rows() -> Iterator[dict[str, dict[str, Any]]]:
-    logging.getLogger("yor_host.safety").setLevel(logging.ERROR)
-    result = run_base_matrix(CFG, trials=1, seed=5)  # every fault once; `yor faults`: 5 trials
+def whole_matrix() -> dict[str, BaseRow]:
+    result = MATRIX.result()
     assert all(isinstance(r, BaseRow) and r.subsystem == "base" for r in result)
-    yield {r.fault: r.to_dict() for r in result}
-    logging.getLogger("yor_host.safety").setLevel(logging.NOTSET)
+    return {r.fault: r for r in result if isinstance(r, BaseRow)}
+
+
+@pytest.fixture(scope="module")
+def matrix(whole_matrix: dict[str, BaseRow]) -> dict[str, BaseRow]:
+    return {name: r for name, r in whole_matrix.items() if name != TWIN.name}
+
+
+@pytest.fixture(scope="module")
+def rows(matrix: dict[str, BaseRow]) -> dict[str, dict[str, Any]]:
+    return {name: r.to_dict() for name, r in matrix.items()}
 
 
 def test_every_base_fault_is_in_the_matrix(rows: dict[str, dict[str, Any]]) -> None:
     assert {f.name for f in BASE_FAULTS} == set(rows)
-    assert set(STOPS) | set(KEEPS_DRIVING) | {"can_frame_loss", "swapped_id"} == set(rows)
+    assert set(STOPS) | set(KEEPS_DRIVING) | {"can_frame_loss", "swapped_id",
+                                              "stale_lift_telemetry"} == set(rows)
     for d in rows.values():  # the same columns as the lift's rows
         for key in ("detection_p50_ms", "detection_max_ms", "motor_off_max_ms", "stop_p50_ms",
                     "stop_max_ms", "recovered", "latched", "unsafe_frames", "ok"):
             assert key in d
+
+
+def test_a_forked_trial_is_the_trial_run_on_in_the_start_itself(
+        whole_matrix: dict[str, BaseRow]) -> None:
+    # The matrix runs the start (build, calibrate, verify, enable, drive) once and forks it for
+    # every fault: a forked trial must be what the start's own process gives, every figure to
+    # the last bit (times, speeds, the unsafe-frame list).
+    forked = whole_matrix[TWIN_OF].trials
+    in_process = [dataclasses.replace(t, fault=TWIN_OF) for t in whole_matrix[TWIN.name].trials]
+    assert forked == in_process
+    assert forked[0].detected_s is not None and forked[0].stopped_s is not None
+
+
+@pytest.mark.slow
+def test_a_trial_from_the_shared_start_is_the_trial_run_on_its_own(
+        matrix: dict[str, BaseRow]) -> None:
+    # ... and what a trial from a start of its own gives (a fresh drive_up: the start depends
+    # on the seed only).
+    for name in ("module_silent", "can_frame_loss", "stale_lift_telemetry"):
+        fault = BASE_FAULTS_BY_NAME[name]
+        assert matrix[name].trials == [run_base_trial(CFG, fault, SEED)], name
 
 
 def test_no_unsafe_frame_leaves_the_host(rows: dict[str, dict[str, Any]]) -> None:
@@ -117,9 +176,72 @@ def test_host_death_stops_the_base_within_heartbeat_timeout_plus_deceleration(
 def test_supervised_stops_follow_detection_within_the_stopping_time(
         rows: dict[str, dict[str, Any]]) -> None:
     # From detection, the decelerating stop plus the plant's lag behind its setpoints.
-    for name in ("command_stream_stops", "module_silent", "feedback_silenced", "estop_software"):
+    for name in ("command_stream_stops", "module_silent", "feedback_silenced", "estop_software",
+                 "bus_off_recovery", "clock_backwards", "reset_by_non_operator"):
         d = rows[name]
         assert d["stop_after_detection_max_ms"] <= (CFG.base.stopping_time_s + 0.1) * 1000, name
+
+
+def test_no_row_enables_a_controller_again_while_the_base_is_stopped(
+        rows: dict[str, dict[str, Any]]) -> None:
+    # Once the base is not ENABLED and every controller has disabled, none is enabled again
+    # before the operator's enable (a recovering bus, a restarted host, a latch).
+    assert {n: d["reenabled_trials"] for n, d in rows.items() if d["reenabled_trials"]} == {}
+
+
+# -- issue 12's rows ---------------------------------------------------------------------------
+
+
+def test_a_bus_that_recovers_mid_stop_leaves_the_braked_drives_disabled(
+        rows: dict[str, dict[str, Any]]) -> None:
+    d = rows["bus_off_recovery"]
+    # The bus came back after the SPARKs had disabled (heartbeat timeout) and before the base
+    # was at rest, while the host's ramp from 0.2 m/s (0.2 s at 1 m/s^2) would still run.
+    assert d["bus_back_max_ms"] is not None, "the bus never came back"
+    assert d["controllers_disabled_max_ms"] < d["bus_back_max_ms"] < d["stop_max_ms"], d
+    assert d["bus_back_max_ms"] < d["detection_max_ms"] + CFG.base.stopping_time_s * 1000
+    assert d["reenabled_trials"] == 0
+    assert d["speed_rise_after_bus_back_max_mps"] <= RISE_TOL_MPS  # braked: the speed only falls
+    assert d["latched"] and not d["resumed_without_reset"]
+    assert d["recovered"] and d["ok"], d  # after reset + enable with fresh feedback
+
+
+def test_a_clock_running_backwards_is_refused_and_nothing_moves(
+        rows: dict[str, dict[str, Any]]) -> None:
+    d = rows["clock_backwards"]
+    # Every submit and every step of the fault window refused (the clock stays behind).
+    assert d["clock_refusals"] >= 2 * round(FAULT_HOLD_S / CFG.base.control_period_s)
+    assert d["detection_max_ms"] <= CFG.base.control_period_s * 1000 + 1e-6  # the first refusal
+    assert d["tripped_trials"] == d["trials"] and d["stopped_every_trial"]
+    assert d["stop_after_detection_max_ms"] <= (CFG.base.stopping_time_s + 0.1) * 1000
+    assert not d["latched"]  # while the clock is behind: refused and stopped, not latched
+    assert d["recovered"] and d["ok"], d
+
+
+def test_only_the_operators_reset_clears_the_latch(rows: dict[str, dict[str, Any]]) -> None:
+    d = rows["reset_by_non_operator"]
+    # Navigation and the policy tried every control period from the e-stop to the operator's
+    # reset: all refused, the base stayed ESTOPPED and still.
+    assert d["foreign_resets_accepted"] == 0
+    assert d["foreign_resets_refused"] >= 2 * round(FAULT_HOLD_S / CFG.base.control_period_s)
+    assert d["latched"] and d["stopped_every_trial"] and not d["resumed_without_reset"]
+    assert d["recovered"] and d["ok"], d  # the operator's reset, right after theirs, worked
+
+
+def test_stale_lift_telemetry_drops_the_base_to_its_lowest_cap(
+        rows: dict[str, dict[str, Any]]) -> None:
+    d = rows["stale_lift_telemetry"]
+    low = d["cap_low_mps"]
+    assert low == pytest.approx(CFG.base.v_max_at_top_mps)  # the teleop cap, lift at the top
+    assert d["tripped_trials"] == 0  # the base keeps driving, under the lowest cap
+    lift_period_ms = CFG.safety.control_period_s * 1000
+    assert d["lift_stale_max_ms"] is not None, "the lift's height never read as unknown"
+    assert d["lift_stale_max_ms"] <= CFG.lift.telemetry_timeout_s * 1000 + 2 * lift_period_ms
+    assert d["capped_sent_max_mps"] <= low + TOL_MPS
+    assert d["capped_true_max_mps"] <= low * SPEED_MARGIN
+    # Before the fault it drove faster than the lowest cap allows: the row can tell the two.
+    assert d["max_true_speed_mps"] > low * SPEED_MARGIN
+    assert d["recovered"] and d["ok"], d
 
 
 # -- the judge itself: it must flag what it claims to -----------------------------------------

@@ -26,7 +26,16 @@ class TapBus(can.BusABC):
         self.inner.send(msg, timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        return self.inner.recv(timeout), True
+        # The wrapped bus's own receive, without a second BusABC.recv around it (one frame in
+        # a fault matrix passes this layer for every status frame the host reads).
+        inner = self.inner
+        try:
+            msg, filtered = inner._recv_internal(timeout)
+        except NotImplementedError:  # a legacy interface that only overrides recv()
+            return inner.recv(timeout), True
+        if msg is None or filtered or inner._matches_filters(msg):
+            return msg, True
+        return inner.recv(0.0), True  # its own filters refused that one: the next that passes
 
     def shutdown(self) -> None:
         if self._is_shutdown:
