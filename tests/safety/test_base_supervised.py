@@ -12,6 +12,7 @@ from hil_sim.base_demo import BaseSim
 from yor_host.commands import Source
 from yor_host.config import load_config
 from yor_host.core.errors import CommandError
+from yor_host.hal.swerve_config import Role
 from yor_host.kinematics.swerve import ChassisSpeeds
 from yor_host.safety.supervisor import State
 
@@ -194,3 +195,28 @@ def test_the_base_refuses_to_enable_until_verified_and_when_verification_fails()
         assert s.sup.state("base") is State.DISABLED
     finally:
         s.close()
+
+
+def _drive_setpoints(sim: BaseSim) -> list[float]:
+    return [abs(sim.base.controller(m, "drive").motor.setpoint) for m in ("FL", "FR", "RL", "RR")]
+
+
+@pytest.mark.parametrize("cmd", [ChassisSpeeds(0.25, 0.0, 0.0), ChassisSpeeds(0.0, 0.0, 1.0)],
+                         ids=["translating", "turning"])
+def test_the_stop_reaches_the_controllers_as_a_ramp_yaw_included(sim: BaseSim,
+                                                                 cmd: ChassisSpeeds) -> None:
+    """What the SPARKs receive during the stop, not what the supervisor reports sending: the
+    drives stay enabled with setpoints that fall gradually (a disable while moving would let
+    the brake stop the base at once), and a turning base's drives keep their share of the yaw
+    rate (a ramp that dropped it would stop the rotation in one step)."""
+    drive(sim, cmd, 2.0)
+    before = _drive_setpoints(sim)
+    assert min(before) > 0.1 * max(before) > 0.0  # every wheel driving
+    sim.sup.request_estop("test", sim.t)
+    t0 = sim.t
+    while sim.t - t0 < 0.05 - 1e-9:  # 50 ms into the stop: ~80-85 % of the speed is left
+        sim.step()
+    assert all(sim.base.enabled()[(m, Role.DRIVE)] for m in ("FL", "FR", "RL", "RR"))
+    after = _drive_setpoints(sim)
+    for b, a in zip(before, after, strict=True):
+        assert 0.6 * b < a < b
