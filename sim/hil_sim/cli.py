@@ -253,6 +253,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from hil_sim.truth import TRUTH_DEVICE, TruthPublisher
     from yor_host.hal.swerve_config import load_swerve_config
     from yor_host.runtime.endpoints import remove_sim_endpoints, write_sim_endpoints
+    from yor_host.runtime.robot import SWITCH_INTERVAL_S, freeze_startup_objects
 
     robot = load_robot(args)
     firmware = package_path("yor_firmware", "pico_lift")
@@ -285,6 +286,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
             # The base on a thread of its own (its status frames keep their rates when the
             # arms' 1 kHz physics falls behind real time on a loaded machine); the world
             # follows its plant's pose.
+            # A full garbage collection walks every tracked object with the interpreter's lock
+            # held: here (the MuJoCo world, the emulators, ~75k objects) 37-50 ms, enough to
+            # silence both arms' feedback past the runtime's 50 ms timeout at once. What start-up
+            # made is frozen out of it, and the lock is handed over within 0.5 ms, as in `yor
+            # supervise`.
+            freeze_startup_objects()
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
             base_runner = EmulatedBaseThread(base).start()
             live = LiveWorld(base, arms, JawCoupling(arms.world, grippers, ids),
                              PicoTruthFile(lift_truth), publish=truth_pub.publish,
