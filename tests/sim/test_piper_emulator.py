@@ -175,8 +175,12 @@ def test_sdk_enables_reads_feedback_and_moves_in_joint_mode() -> None:
                 iface.JointMitCtrl(j + 1, q_hold[j], 0.0, 100.0 if j < 3 else 30.0,
                                    2.0 if j < 3 else 0.5, 0.0)
             time.sleep(0.005)
+        deadline = time.monotonic() + 3.0  # the emulator's thread may lag on a loaded machine
+        while stats.mit_frames < 120 and time.monotonic() < deadline:
+            time.sleep(0.01)
         assert stats.bad_checksum == 0
         assert stats.mit_frames == 120
+        time.sleep(0.02)
         assert iface.GetArmStatus().arm_status.mode_feed == 0x04
         assert thread.error is None
     finally:
