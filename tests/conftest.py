@@ -51,7 +51,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 def pytest_collection_finish(session: pytest.Session) -> None:
     """Start the lock-step simulations that selected test modules declared (tests/background.py)
-    on the worker, in the order their tests run."""
+    on the worker, in the order their tests run (not for --collect-only)."""
+    if session.config.option.collectonly:
+        return
     background.start(item.module.__name__ for item in session.items
                      if getattr(item, "module", None) is not None)
 
