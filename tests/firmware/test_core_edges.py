@@ -15,11 +15,10 @@ from yor_lift_fw import control, params, protocol
 from yor_lift_fw import crc32 as fwcrc
 from yor_lift_fw.app import FLAG_BOTTOM_SWITCH, FLAG_LINK_OK, LiftApp
 
-from hil_sim.lift_demo import home
+from hil_sim.lift_demo import home, supervised
 from hil_sim.lockstep import LiftLockstep
 from yor_host.config import load_config
 from yor_host.hal.lift import LiftDriver
-from yor_host.safety.session import SupervisedLift
 
 
 def test_the_table_crc_of_a_fresh_boot_is_the_standard_crc32() -> None:
@@ -154,8 +153,8 @@ def test_the_frame_reader_counts_every_damaged_frame() -> None:
 def _homed_lockstep() -> tuple[LiftLockstep, LiftDriver]:
     cfg = load_config()
     sim = LiftLockstep({"initial_position_m": 0.03}, seed=0)
-    driver = LiftDriver(cfg.lift, open_transport=sim.link.host_end)
-    session = SupervisedLift(cfg, driver, sim)
+    session = supervised(cfg, sim)
+    driver = session.driver
     session.connect()
     session.enable()
     home(session)

@@ -8,7 +8,6 @@ import re
 import socket
 import threading
 import time
-import uuid
 from collections.abc import Iterator
 
 import can
@@ -16,8 +15,9 @@ import pytest
 from can.interfaces.socketcand.socketcand import convert_ascii_message_to_can_message
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from socketcand_rig import ServerRig
 
-from hil_sim.socketcand import SocketcandServer, format_frame, parse_send
+from hil_sim.socketcand import format_frame, parse_send
 from yor_host.hal import socketcand_bus
 from yor_host.hal.canbus import SOCKETCAND_CLIENT_ENV, BusOpenError, open_bus
 from yor_host.hal.socketcand_bus import MAX_LINE, FrameParser, SocketcandBus, format_send
@@ -25,18 +25,14 @@ from yor_host.hal.socketcand_bus import MAX_LINE, FrameParser, SocketcandBus, fo
 CHANNELS = ("swerve", "arm_left")
 
 
-class Rig:
-    """The project's server on 127.0.0.1 with two channels; ``device[name]`` sits on each."""
+class Rig(ServerRig):
+    """The project's server on 127.0.0.1 with two channels, started; ``device[name]`` sits on
+    each. Clients are returned once the server has them on their channel."""
 
     def __init__(self, **server_kwargs: object) -> None:
-        tag = uuid.uuid4().hex
-        self.backing = {n: can.Bus(interface="virtual", channel=f"{n}-{tag}") for n in CHANNELS}
-        self.device = {n: can.Bus(interface="virtual", channel=f"{n}-{tag}",
-                                  preserve_timestamps=True) for n in CHANNELS}
-        kw: dict[str, object] = {"rawmode_grace_s": 0.0, "io_timeout_s": 0.05, **server_kwargs}
-        self.server = SocketcandServer(buses=self.backing, **kw)  # type: ignore[arg-type]
+        super().__init__(CHANNELS, preserve_timestamps=True,
+                         **{"rawmode_grace_s": 0.0, "io_timeout_s": 0.05, **server_kwargs})
         self.server.start()
-        self.clients: list[can.BusABC] = []
 
     def client(self, channel: str = "swerve") -> SocketcandBus:
         before = self.server.client_count(channel)
@@ -47,18 +43,9 @@ class Rig:
 
     def python_can(self, channel: str = "swerve") -> can.BusABC:
         before = self.server.client_count(channel)
-        bus = can.Bus(interface="socketcand", host="127.0.0.1", port=self.server.port,
-                      channel=channel)
-        self.clients.append(bus)
+        bus = super().python_can(channel)
         assert wait_for(lambda: self.server.client_count(channel) > before)
         return bus
-
-    def close(self) -> None:
-        for c in self.clients:
-            c.shutdown()
-        self.server.stop()
-        for b in (*self.backing.values(), *self.device.values()):
-            b.shutdown()
 
 
 @pytest.fixture

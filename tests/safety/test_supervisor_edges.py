@@ -11,13 +11,13 @@ from dataclasses import dataclass
 import pytest
 from supervisor_rig import make_rig
 
-from hil_sim.lift_demo import home
+from hil_sim.lift_demo import home, supervised
 from hil_sim.lockstep import LiftLockstep
 from yor_host.commands import Feedback, LiftCommand, Source
 from yor_host.config import load_config
 from yor_host.hal.lift import LiftDriver
 from yor_host.safety.lift import LiftSubsystem
-from yor_host.safety.session import SupervisedLift, supervisor_config
+from yor_host.safety.session import supervisor_config
 from yor_host.safety.supervisor import State, Supervisor, SupervisorError
 
 
@@ -168,8 +168,8 @@ def test_a_reset_clears_the_latched_reason_and_a_held_press_says_how_to_reset() 
 def test_the_session_calls_the_lift_settled_only_idle_at_its_target() -> None:
     cfg = load_config()
     sim = LiftLockstep({"initial_position_m": 0.03}, seed=0)
-    driver = LiftDriver(cfg.lift, open_transport=sim.link.host_end)
-    session = SupervisedLift(cfg, driver, sim)
+    session = supervised(cfg, sim)
+    driver = session.driver
     session.connect()
     session.enable()
     home(session)

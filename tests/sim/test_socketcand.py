@@ -20,6 +20,7 @@ from can.interfaces.socketcand.socketcand import (
 )
 from hypothesis import given
 from hypothesis import strategies as st
+from socketcand_rig import ServerRig
 
 from hil_sim.socketcand import ProtocolError, SocketcandServer, format_frame, parse_send
 from yor_host.hal.canbus import (
@@ -33,28 +34,15 @@ from yor_host.hal.canbus import (
 CHANNELS = ("swerve", "arm_left", "arm_right")
 
 
-class Rig:
-    """A server with three channels; ``device[name]`` is an in-process bus on each."""
+class Rig(ServerRig):
+    """A server with three channels (started by the fixture); ``device[name]`` is an
+    in-process bus on each; ``client`` is python-can's socketcand client."""
 
     def __init__(self, **server_kwargs: object) -> None:
-        tag = uuid.uuid4().hex
-        self.backing = {n: can.Bus(interface="virtual", channel=f"{n}-{tag}") for n in CHANNELS}
-        self.device = {n: can.Bus(interface="virtual", channel=f"{n}-{tag}") for n in CHANNELS}
-        self.server = SocketcandServer(buses=self.backing, **server_kwargs)  # type: ignore[arg-type]
-        self.clients: list[can.BusABC] = []
+        super().__init__(CHANNELS, **server_kwargs)
 
     def client(self, channel: str = "swerve") -> can.BusABC:
-        bus = can.Bus(interface="socketcand", host="127.0.0.1", port=self.server.port,
-                      channel=channel)
-        self.clients.append(bus)
-        return bus
-
-    def close(self) -> None:
-        for c in self.clients:
-            c.shutdown()
-        self.server.stop()
-        for b in (*self.backing.values(), *self.device.values()):
-            b.shutdown()
+        return self.python_can(channel)
 
 
 @pytest.fixture
