@@ -21,6 +21,7 @@ import logging
 import multiprocessing
 import multiprocessing.pool
 import os
+import sys
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -66,10 +67,8 @@ class Job:
 
 def background(name: str, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Job:
     """Declare a job at a test module's import; its fixture returns ``job.result()``."""
-    import inspect
-
-    frame = inspect.stack()[1]
-    job = Job(name, frame.frame.f_globals.get("__name__", "?"), fn, args, kwargs)
+    module = sys._getframe(1).f_globals.get("__name__", "?")  # the declaring test module
+    job = Job(name, module, fn, args, kwargs)
     _JOBS.append(job)
     return job
 

@@ -367,8 +367,8 @@ def _decode_plan(frame: FrameDef) -> tuple[tuple[Any, ...], ...]:
 
 
 def _encode_plan(frame: FrameDef) -> tuple[tuple[Any, ...], ...]:
-    """Per signal ``(name, kind, shift, scale, offset, lo, hi, dmin, dmax, default, sig)``: how
-    :meth:`SparkFrames.encode` turns a valid value into the field's bits without
+    """Per signal ``(name, kind, shift, mask, scale, offset, lo, hi, dmin, dmax, default, sig)``:
+    how :meth:`SparkFrames.encode` turns a valid value into the field's bits without
     :meth:`SignalDef.to_raw`'s general checks. ``lo``/``hi`` are the raw limits and
     ``dmin``/``dmax`` the decoded range widened by the rounding tolerance (the largest finite
     float where the spec gives none, so NaN and inf always take the general path). Anything the
@@ -389,8 +389,8 @@ def _encode_plan(frame: FrameDef) -> tuple[tuple[Any, ...], ...]:
         dmin = -_FLOAT_MAX if sig.decoded_min is None else sig.decoded_min - tol
         dmax = _FLOAT_MAX if sig.decoded_max is None else sig.decoded_max + tol
         lo, hi = sig.raw_limits
-        steps.append((sig.name, kind, sig.bit_position, sig.scale, sig.offset, lo, hi, dmin,
-                      dmax, sig.default(), sig))
+        steps.append((sig.name, kind, sig.bit_position, (1 << sig.length_bits) - 1, sig.scale,
+                      sig.offset, lo, hi, dmin, dmax, sig.default(), sig))
     return tuple(steps)
 
 
@@ -473,7 +473,7 @@ class SparkFrames:
             )
         word = 0
         payload: bytearray | None = None
-        for sig_name, kind, shift, scale, offset, lo, hi, dmin, dmax, default, sig in steps:
+        for sig_name, kind, shift, mask, scale, offset, lo, hi, dmin, dmax, default, sig in steps:
             value: Any = values.get(sig_name, default)  # checked by type() below
             if value is None:
                 raise FrameValueError(f"{name}.{sig_name}: required, not given")
@@ -488,7 +488,7 @@ class SparkFrames:
                 raw = value if t is int and scale == 1 and offset == 0 else round(
                     (float(value) - offset) / scale)
                 if lo <= raw <= hi:
-                    word |= (raw & ((1 << sig.length_bits) - 1)) << shift
+                    word |= (raw & mask) << shift
                     continue
             elif kind == _K_BOOL and t is bool:
                 word |= int(value) << shift

@@ -133,7 +133,7 @@ class ReconnectingBus(can.BusABC):
             self._drop(f"receive failed: {e}")
             return None, False
         if msg is not None:
-            self._last_rx = self._clock()
+            self._last_rx = now
         return msg, False
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
