@@ -16,10 +16,21 @@ from pathlib import Path
 
 import pytest
 
+from tests.test_locks import VIEWER, pins, pins_of
 from yor_host.firmware_tools import firmware_files
 
 REPO = Path(__file__).resolve().parent.parent
 HOST = REPO / "host" / "yor_host"
+IK_ONCE = """
+import numpy as np
+from yor_host.arm.ik import ArmIK
+from yor_host.arm.model import YorModel
+ik = ArmIK(YorModel.load(), "left")
+q = np.array((0.2, 0.8, -0.9, 0.1, 0.4, -0.2))
+r = ik.solve(ik.fk(q), q + 0.1)
+assert r.converged, r.describe()
+print("ik ok")
+"""
 ROBOT_COMMANDS = {"lift", "swerve", "arms", "doctor", "supervise", "firmware",
                   # the network interface's (yor_host.cli.remote)
                   "keys", "state", "estop", "reset", "enable", "base", "goto", "arm", "grippers"}
@@ -117,15 +128,17 @@ def test_every_package_is_listed_in_its_pyproject(pyproject: str, root: str,
 
 @pytest.mark.slow
 def test_a_fresh_robot_install_has_only_the_robots_commands(tmp_path: Path) -> None:
-    """``pip install .`` in a new venv (dependencies from PyPI), as on the Raspberry Pi."""
+    """``scripts/install-robot.sh`` into a new venv (the locked versions from PyPI, hashes
+    checked, no dependency resolution), as on the Raspberry Pi."""
     start = time.monotonic()
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
     bindir = venv / "bin"
     src = copy_project(tmp_path / "src")
-    r = subprocess.run([str(bindir / "pip"), "install", "-q", str(src)], capture_output=True,
-                       text=True, timeout=1800)
-    assert r.returncode == 0, r.stderr[-3000:]
+    r = subprocess.run([str(src / "scripts" / "install-robot.sh"), "--venv", str(venv),
+                        "--no-apt"], capture_output=True, text=True, timeout=1800,
+                       env={**os.environ, "PYTHON": sys.executable})
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert "modules of yor_host import" in r.stdout
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
 
     def yor(*argv: str) -> subprocess.CompletedProcess[str]:
@@ -149,5 +162,41 @@ def test_a_fresh_robot_install_has_only_the_robots_commands(tmp_path: Path) -> N
                         "from yor_host.arm.model import YorModel; YorModel.load()"],
                        capture_output=True, text=True, timeout=120, cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
+    # The arms' IK (Mink over mujoco-core) runs without MuJoCo's viewer stack, which the lock
+    # leaves out; pip's own check names only what that omission explains.
+    r = subprocess.run([str(bindir / "python"), "-c",
+                        "import glfw"], capture_output=True, text=True, timeout=60, env=env)
+    assert r.returncode != 0
+    r = subprocess.run([str(bindir / "python"), "-c", IK_ONCE], capture_output=True, text=True,
+                       timeout=120, cwd=tmp_path, env=env)
+    assert r.returncode == 0 and "ik ok" in r.stdout, r.stderr[-3000:]
+    r = subprocess.run([str(bindir / "python"), "-m", "pip", "check"], capture_output=True,
+                       text=True, timeout=120, env=env)
+    missing = {line.split(" requires ")[1].split(",")[0] for line in r.stdout.splitlines()
+               if " requires " in line}
+    assert missing <= VIEWER, r.stdout
     du = subprocess.run(["du", "-sh", str(venv)], capture_output=True, text=True).stdout.split()[0]
     print(f"fresh robot install: {time.monotonic() - start:.0f} s, venv {du}")
+
+
+@pytest.mark.slow
+def test_the_robot_lock_resolves_for_the_pi() -> None:
+    """Raspberry Pi OS bookworm on a Pi 5: aarch64, CPython 3.11. uv resolves the robot's
+    dependencies for that platform from PyPI's metadata (nothing downloaded): every locked
+    version has an aarch64 wheel except ruckig, which only a source build gives."""
+    uv = shutil.which("uv", path=str(Path(sys.executable).parent)) or shutil.which("uv")
+    if uv is None:
+        pytest.skip("uv is not installed (the dev extra brings it)")
+    base = [uv, "pip", "compile", "requirements/robot.in", "--python-version", "3.11",
+            "--python-platform", "aarch64-unknown-linux-gnu", "-c", "requirements/robot.txt",
+            "--no-emit-package", "yor", "--only-binary", ":all:", "-q"]
+    r = subprocess.run(base, capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert r.returncode != 0 and "ruckig" in r.stderr, r.stdout + r.stderr
+    r = subprocess.run([*base, "--no-binary", "ruckig"], capture_output=True, text=True,
+                       timeout=300, cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    locked = {n: v for n, (v, _m) in pins(REPO / "requirements/robot.txt").items()}
+    resolved = {n: v for n, (v, _m) in pins_of(r.stdout).items()}
+    assert {n: resolved.get(n) for n in locked if n in resolved} == {
+        n: v for n, v in locked.items() if n in resolved}
+    assert set(locked) - set(resolved) <= {"cffi", "pycparser"}  # PyPy-only pins

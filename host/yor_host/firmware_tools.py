@@ -31,7 +31,7 @@ SUMMARY_RE = re.compile(r"^(\d+) passed, (\d+) failed$")
 
 SIM_HINT = "pip install -e ./sim (the yor-sim distribution in this repository)"
 DEV_HINT = "pip install 'yor[dev]'"
-MPREMOTE_HINT = DEV_HINT
+MPREMOTE_HINT = "pip install mpremote (the robot's install, pip install ., brings it)"
 
 Progress = Callable[[str], None]
 

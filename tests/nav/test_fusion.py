@@ -367,3 +367,34 @@ def test_out_of_order_arrivals_with_an_outlier_and_a_loop_closure() -> None:
     assert close(f.pose, ref.pose)
     assert np.allclose(f.covariance, ref.covariance, rtol=0.0, atol=TOL)
     assert f.pose.x > truth[40].x + 0.2  # the loop closure moved the estimate
+
+
+def _spd_matrix(values: list[float], scale: float) -> npt.NDArray[np.float64]:
+    a = np.asarray(values, dtype=np.float64).reshape(3, 3)
+    out: npt.NDArray[np.float64] = scale * (a @ a.T + 0.1 * np.eye(3))
+    return out
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+       st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+       st.lists(st.floats(-1.0, 1.0), min_size=9, max_size=9),
+       st.floats(1e-6, 1.0),
+       st.lists(st.floats(1e-6, 1.0), min_size=3, max_size=3))
+def test_the_update_is_filterpys_extended_kalman_filter(
+        x: list[float], z: list[float], a: list[float], scale: float, r_diag: list[float]) -> None:
+    """The measurement update (written here so the robot does not install filterpy, which brings
+    matplotlib) gives filterpy's ExtendedKalmanFilter.update (Joseph form), heading wrapped."""
+    filterpy_kalman = pytest.importorskip("filterpy.kalman")
+    from yor_host.nav import fusion
+
+    xv, zv = np.asarray(x, dtype=np.float64), np.asarray(z, dtype=np.float64)
+    p, r = _spd_matrix(a, scale), np.diag(np.asarray(r_diag, dtype=np.float64))
+    ekf = filterpy_kalman.ExtendedKalmanFilter(dim_x=3, dim_z=3)
+    ekf.x, ekf.P = xv.copy(), p.copy()
+    ekf.update(zv, lambda _x: np.eye(3), lambda s: s, R=r,
+               residual=lambda m, h: np.array((m[0] - h[0], m[1] - h[1],
+                                               wrap_angle(float(m[2] - h[2])))))
+    x_new, p_new = fusion.ekf_update(xv.copy(), p.copy(), zv, r)
+    np.testing.assert_allclose(x_new, ekf.x, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(p_new, ekf.P, rtol=1e-9, atol=1e-12)

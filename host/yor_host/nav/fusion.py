@@ -4,7 +4,9 @@ State (x, y, theta) of the base in the REP-103 world frame (the SLAM map's), m a
 3 x 3 covariance. Odometry drives the prediction: each `PoseFusion.predict` is the body-frame
 increment since the previous call, composed onto the pose exactly as `SE2.compose` does (with no
 SLAM, the estimate *is* the odometry pose). SLAM poses are absolute measurements (H = I, the
-heading residual wrapped) applied with filterpy's `ExtendedKalmanFilter.update` (Joseph form).
+heading residual wrapped) applied by `ekf_update`, the EKF measurement update in Joseph form (the
+tests check it against filterpy's `ExtendedKalmanFilter.update`, which is not a robot dependency:
+it would bring matplotlib onto the Pi for these few lines).
 
 Latency: a SLAM pose arrives tens of ms after the instant it describes. The filter keeps the last
 `FusionParams.history_s` of events -- odometry increments and SLAM measurements, each with the
@@ -32,7 +34,6 @@ from typing import Final
 
 import numpy as np
 import numpy.typing as npt
-from filterpy.kalman import ExtendedKalmanFilter  # type: ignore[import-untyped]
 
 from yor_host.config.nav_params import FusionError as FusionError
 from yor_host.config.nav_params import FusionParams as FusionParams
@@ -83,6 +84,22 @@ def _residual(z: FloatArray, hx: FloatArray) -> FloatArray:
     return y
 
 
+def ekf_update(x: FloatArray, p: FloatArray, z: FloatArray,
+               r: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The EKF measurement update for a direct measurement of the state (h(x) = x, H = I) with
+    the heading residual wrapped: K = P (P + R)^-1, x + K y, and the covariance in Joseph form
+    (I - K) P (I - K)^T + K R K^T, which stays symmetric positive definite under rounding.
+    Returns the new (x, P); the inputs are not changed."""
+    y = _residual(z, _hx(x))
+    h = _h_jacobian(x)
+    pht = p @ h.T
+    k = pht @ np.linalg.inv(h @ pht + r)
+    i_kh = _I3 - k @ h
+    x_new: FloatArray = x + k @ y
+    p_new: FloatArray = i_kh @ p @ i_kh.T + k @ r @ k.T
+    return x_new, p_new
+
+
 def _vec(p: SE2) -> FloatArray:
     return np.array((p.x, p.y, p.theta), dtype=np.float64)
 
@@ -121,7 +138,6 @@ class PoseFusion:
         self.params = params
         s_xy, s_th = params.slam_sigma_xy_m, params.slam_sigma_theta_rad
         self._r: FloatArray = np.diag((s_xy * s_xy, s_xy * s_xy, s_th * s_th))
-        self._ekf = ExtendedKalmanFilter(dim_x=3, dim_z=3)
         self._events: list[_Event] = []
         self._pose = initial
         self._cov: FloatArray = self._r.copy()
@@ -200,12 +216,8 @@ class PoseFusion:
             if not d2 <= self.params.gate_sigma ** 2:
                 return pose, cov, GATED
         prior = cov + np.outer(y, y) if loop_closure else cov
-        ekf = self._ekf
-        ekf.x = _vec(pose)
-        ekf.P = prior.copy()
-        ekf.update(zv, _h_jacobian, _hx, R=self._r, residual=_residual)
-        x = ekf.x
-        return SE2(float(x[0]), float(x[1]), float(x[2])), _sym(np.asarray(ekf.P)), OK
+        x, p = ekf_update(_vec(pose), prior, zv, self._r)
+        return SE2(float(x[0]), float(x[1]), float(x[2])), _sym(p), OK
 
     def _state_before(self, index: int) -> tuple[SE2, FloatArray]:
         if index == 0:
