@@ -275,6 +275,12 @@ def pytest_in(name: str, args: Sequence[str]) -> int:
                             "-p", "no:randomly", *args]))
 
 
+# --again: a mutant whose tests run longer than this hangs (killed, as mutmut counts a timeout);
+# saved with this exit status.
+AGAIN_TIMEOUT_S = 300.0
+AGAIN_TIMEOUT_RC = 124
+
+
 def again(name: str, tests: Sequence[str], match: Sequence[str] = ()) -> dict[str, int]:
     """Each mutant the last run left alive, against ``tests`` only (new tests, a quick check):
     its pytest exit status (1: killed). Saved beside the results as again.json."""
@@ -287,15 +293,19 @@ def again(name: str, tests: Sequence[str], match: Sequence[str] = ()) -> dict[st
     keys = [a.split(": ")[0] for a in alive if a.split(": ")[1] in ("survived", "no tests")]
     saved = work / "again.json"
     out: dict[str, int] = json.loads(saved.read_text()) if saved.exists() else {}
-    keys = [k for k in keys if out.get(k) != 1  # killed by an earlier --again: stays killed
+    keys = [k for k in keys if out.get(k) not in (1, AGAIN_TIMEOUT_RC)  # killed earlier: stays
             and (not match or any(m in k for m in match))]
     for i, key in enumerate(keys, 1):
         env = {**os.environ, "MUTANT_UNDER_TEST": key}
-        rc = subprocess.call([sys.executable, str(Path(__file__).resolve()), "--pytest-in",
-                              name, "--", *tests], env=env, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL, timeout=600)
+        try:  # --pytest-in runs without the suite's per-test timeout: a hang is caught here
+            rc = subprocess.call([sys.executable, str(Path(__file__).resolve()), "--pytest-in",
+                                  name, "--", *tests], env=env, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL, timeout=AGAIN_TIMEOUT_S)
+        except subprocess.TimeoutExpired:  # killed by hanging (as mutmut counts a timeout)
+            rc = AGAIN_TIMEOUT_RC
         out[key] = rc
-        print(f"   [{i}/{len(keys)}] {'killed' if rc == 1 else 'alive '} {key}", flush=True)
+        word = {1: "killed", AGAIN_TIMEOUT_RC: "t/o   "}.get(rc, "alive ")
+        print(f"   [{i}/{len(keys)}] {word} {key}", flush=True)
         saved.write_text(json.dumps(out, indent=1))
     return out
 
@@ -398,7 +408,8 @@ def collect(name: str, use_again: bool = True) -> tuple[dict[str, Tally], list[s
     from mutmut.stats import status_by_exit_code
 
     again_file = WORK / name / "again.json"
-    killed_again = ({k for k, rc in json.loads(again_file.read_text()).items() if rc == 1}
+    killed_again = ({k for k, rc in json.loads(again_file.read_text()).items()
+                     if rc in (1, AGAIN_TIMEOUT_RC)}
                     if use_again and again_file.exists() else set())
     target = TARGETS[name]
     mutants = WORK / name / "mutants"

@@ -120,15 +120,16 @@ class BaseSubsystem:
               source: Source) -> tuple[ChassisSpeeds, list[Change]]:
         c = self.cfg
         cap = self.translation_cap(source)
+        # The 2-D limiters append the value and "m/s (vector norm)" to the name themselves.
         (vx, vy), changes = cap_translation(command.vx_mps, command.vy_mps, cap.value,
-                                            limit=f"{cap.name} {cap.value:g} m/s (vector norm)")
+                                            limit=cap.name)
         yaw_cap = c.nav_yaw_rate_max_radps if source is Source.NAVIGATION else c.yaw_rate_max_radps
         w, more = cap_abs("omega_radps", command.omega_radps, yaw_cap,
                           limit=f"yaw rate cap {yaw_cap:g} rad/s")
         changes += more
         prev = ChassisSpeeds() if from_rest else self._last
         (vx, vy), more = limit_rate_2d(prev.vx_mps, prev.vy_mps, vx, vy, c.accel_max_mps2, dt_s,
-                                       limit=f"base acceleration cap {c.accel_max_mps2:g} m/s^2")
+                                       limit="base acceleration cap")
         changes += more
         w, more = limit_rate("omega_radps", prev.omega_radps, w, c.yaw_accel_max_radps2, dt_s,
                              limit=f"yaw acceleration cap {c.yaw_accel_max_radps2:g} rad/s^2")
