@@ -240,6 +240,14 @@ class SwervePlantParams:
                 raise SwervePlantError(f"azimuth_encoder_offset_rad[{i}] must be finite: {off!r}")
 
 
+def on_blocks(params: SwervePlantParams | None = None) -> SwervePlantParams:
+    """``params`` (default: nominal) for the base lifted onto blocks, wheels in the air: the tyres
+    touch nothing (no traction, no rolling resistance, no scrub torque on the steering), so a
+    wheel spins and a module turns without moving the chassis (``yor swerve verify --motion``)."""
+    p = params if params is not None else SwervePlantParams()
+    return dataclasses.replace(p, tire_friction_coeff=1e-9, rolling_resistance_coeff=0.0)
+
+
 class _Motors:
     """Per-module motor constants derived from datasheet numbers (lists of 4)."""
 

@@ -23,6 +23,8 @@ def cmd_swerve(args: argparse.Namespace) -> int:
     from yor_host.hal.swerve_config import load_swerve_config
     from yor_host.runtime.lock import refuse_while_supervised
 
+    if args.motion:
+        return _motion(args)
     if args.action in ("configure", "calibrate"):
         refuse_while_supervised(f"yor swerve {args.action}")
     robot = load_robot(args)
@@ -44,6 +46,56 @@ def cmd_swerve(args: argparse.Namespace) -> int:
         else:
             report = swerve_tools.configure(bus, swerve_cfg, persist=not args.no_persist,
                                             clear_faults=args.clear_faults)
+    finally:
+        bus.shutdown()
+    obj = report.to_dict()
+    obj["bus"] = url
+    emit(args, obj, "\n".join(report.lines()))
+    return EXIT_OK if report.ok else EXIT_FAIL
+
+
+def _motion(args: argparse.Namespace) -> int:
+    """``yor swerve verify --motion``: without ``--yes`` only what it would do (nothing moves);
+    with it, plain verify and then each motor alone (:mod:`yor_host.hal.swerve_motion`)."""
+    import sys
+
+    from yor_host.hal import swerve_motion as sm
+    from yor_host.hal.canbus import open_bus
+    from yor_host.hal.swerve_config import load_swerve_config
+    from yor_host.runtime.lock import refuse_while_supervised
+
+    if args.action != "verify":
+        fail(args, f"--motion goes with verify, not {args.action}", action=args.action)
+        return EXIT_FAIL
+    sm.check_options(args.duty, args.step_timeout)
+    refuse_while_supervised("yor swerve verify --motion")
+    robot = load_robot(args)
+    url = args.bus or robot.base.bus
+    swerve_cfg = load_swerve_config(args.controllers)
+    if not args.yes:
+        plan = sm.plan(swerve_cfg, args.duty, args.step_timeout)
+        emit(args, {"action": "verify", "motion": True, "dry_run": True, "ok": False,
+                    "bus": url, "plan": plan}, "\n".join(plan))
+        return EXIT_FAIL
+    try:
+        bus = open_bus(url)
+    except YorError as e:
+        fail(args, str(e), action="verify")
+        return EXIT_FAIL
+
+    def say(line: str) -> None:
+        if not args.json:
+            print(f"moving: {line}", file=sys.stderr, flush=True)
+
+    def ask(question: str) -> bool:
+        print(f"{question} [y/n] ", end="", file=sys.stderr, flush=True)
+        return sys.stdin.readline().strip().lower() in ("y", "yes")
+
+    try:
+        report = sm.verify_motion(bus, swerve_cfg, duty=args.duty,
+                                  step_timeout_s=args.step_timeout,
+                                  verify_timeout_s=args.timeout, progress=say,
+                                  confirm=ask if args.watch else None)
     finally:
         bus.shutdown()
     obj = report.to_dict()
@@ -125,7 +177,18 @@ def register(sub: Subparsers) -> None:
                     help="calibrate: how long to read the absolute encoders (default 0.5 s)")
     sw.add_argument("--yes", action="store_true",
                     help="configure: write (and persist) for real; without it configure only "
-                         "shows what would change")
+                         "shows what would change; verify --motion: move the motors")
+    sw.add_argument("--motion", action="store_true",
+                    help="verify: with the base on blocks, move each motor alone a little and "
+                         "check the right encoder answers (needs --yes)")
+    sw.add_argument("--watch", action="store_true",
+                    help="verify --motion: ask after each motor whether the announced wheel "
+                         "moved (finds two identical controllers with swapped CAN IDs)")
+    sw.add_argument("--duty", type=float, default=0.05, metavar="D",
+                    help="verify --motion: the duty cycle of each motion (default 0.05, at "
+                         "most 0.2)")
+    sw.add_argument("--step-timeout", type=float, default=1.0, metavar="S",
+                    help="verify --motion: how long one motor may run (default 1 s, at most 3)")
     sw.add_argument("--no-persist", action="store_true", help="configure without persisting")
     sw.add_argument("--clear-faults", action="store_true",
                     help="configure: clear the controllers' sticky faults too")

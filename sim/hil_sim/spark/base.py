@@ -84,6 +84,11 @@ class EmulatedBase:
                 persist_delay_s=persist_delay_s, label=f"{module} {role.value}",
                 now_s=start_time_s,
             )
+        # The wiring: which controller drives each motor, whose absolute encoder each azimuth
+        # controller reads (by module); both the identity until swap_motors /
+        # swap_absolute_encoders cross two cables.
+        self.motor_driver: dict[ControllerKey, ControllerKey] = {k: k for k in self.controllers}
+        self.absolute_encoder_of: dict[str, str] = {m: m for m in MODULE_NAMES}
         self._readings = plant.module_readings()
 
     # -- access and misconfiguration ---------------------------------------------------------
@@ -102,6 +107,26 @@ class EmulatedBase:
             ida, idb = ca.device_id, cb.device_id
             ca.set_parameter(P_CAN_ID, idb)
             cb.set_parameter(P_CAN_ID, ida)
+
+    def swap_motors(self, a: tuple[str, Role | str], b: tuple[str, Role | str]) -> None:
+        """Cross two controllers' motor cables: each drives the other's motor and still reads
+        its own module's sensors (its encoder input, its absolute encoder), so its own encoder
+        stays still and the other controller's moves. Plain verify cannot see it (parameters
+        and statuses are all right); ``yor swerve verify --motion`` can. Unlike :meth:`swap_ids`
+        (the controller takes its motor and encoder along: no encoder can tell). Same role."""
+        ka, kb = (a[0], Role(a[1])), (b[0], Role(b[1]))
+        if ka[1] is not kb[1]:
+            raise ValueError(f"swap_motors: {ka} and {kb} are not the same role")
+        with self.lock:
+            self.motor_driver[ka], self.motor_driver[kb] = (self.motor_driver[kb],
+                                                            self.motor_driver[ka])
+
+    def swap_absolute_encoders(self, a: str, b: str) -> None:
+        """Cross the absolute-encoder cables of two modules' azimuth controllers: each reads the
+        other module's through-bore encoder while driving its own motor."""
+        with self.lock:
+            enc = self.absolute_encoder_of
+            enc[a], enc[b] = enc[b], enc[a]
 
     def power_cycle(self) -> None:
         """Power-cycle all eight controllers (e.g. to drop a roboRIO-heartbeat lock)."""
@@ -145,15 +170,17 @@ class EmulatedBase:
     def _sensors(self, readings: tuple[ModuleReading, ...]) -> dict[ControllerKey, MotorSensors]:
         out: dict[ControllerKey, MotorSensors] = {}
         inverted = self.plant.params.azimuth_encoder_inverted
-        for k, (module, r) in enumerate(zip(MODULE_NAMES, readings, strict=True)):
+        for module, r in zip(MODULE_NAMES, readings, strict=True):
             out[(module, Role.DRIVE)] = MotorSensors(
                 r.drive_position_rot, r.drive_velocity_rpm, r.drive_current_a,
                 r.drive_voltage_v, r.drive_temperature_c)
-            raw_vel = -r.azimuth_abs_velocity_radps if inverted[k] else r.azimuth_abs_velocity_radps
+            k = MODULE_NAMES.index(self.absolute_encoder_of[module])
+            e = readings[k]  # the module whose absolute encoder this controller reads
+            raw_vel = -e.azimuth_abs_velocity_radps if inverted[k] else e.azimuth_abs_velocity_radps
             out[(module, Role.AZIMUTH)] = MotorSensors(
                 r.azimuth_motor_position_rot, r.azimuth_motor_velocity_rpm, r.azimuth_current_a,
                 r.azimuth_voltage_v, r.azimuth_temperature_c,
-                abs_raw_rot=(r.azimuth_abs_raw_rad / _TWO_PI) % 1.0,
+                abs_raw_rot=(e.azimuth_abs_raw_rad / _TWO_PI) % 1.0,
                 abs_raw_velocity_rpm=raw_vel * _RPM_PER_RADPS)
         return out
 
@@ -161,14 +188,10 @@ class EmulatedBase:
         t = self.time_s
         sensors = self._sensors(self._readings)
         bus_v = self.plant.bus_voltage_v
-        drive: list[float | None] = []
-        azimuth: list[float | None] = []
-        for module in MODULE_NAMES:
-            drive.append(self.controllers[(module, Role.DRIVE)].control(
-                sensors[(module, Role.DRIVE)], bus_v, t))
-            azimuth.append(self.controllers[(module, Role.AZIMUTH)].control(
-                sensors[(module, Role.AZIMUTH)], bus_v, t))
-        self.plant.set_voltages(drive, azimuth)
+        volts = {key: c.control(sensors[key], bus_v, t) for key, c in self.controllers.items()}
+        by = self.motor_driver  # each motor gets the voltage of the controller wired to it
+        self.plant.set_voltages([volts[by[(m, Role.DRIVE)]] for m in MODULE_NAMES],
+                                [volts[by[(m, Role.AZIMUTH)]] for m in MODULE_NAMES])
         self.plant.step(dt)
         self._ticks += 1
         t = self.time_s
