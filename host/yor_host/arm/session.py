@@ -111,6 +111,12 @@ def park_arms(cfg: RobotConfig, buses: Mapping[str, can.BusABC], *, timeout_s: f
     while now() - start < timeout_s and len(seated) < len(live):
         step({s: ARM_PARK for s in live if s not in errors})
         for s in live:
+            # A latched fault or the e-stop ends this arm's park at once, named as the cause.
+            stop = host.sup.latched_reason(f"arm_{s}") or (
+                host.sup.estop.reason if host.sup.estop.latched else "")
+            if s not in seated and s not in errors and stop:
+                errors[s] = (f"stopped before it was seated: {stop}; the arm holds: remove the "
+                             "cause, then run yor arms park again")
             if s not in seated and s not in errors and not host.subs[s].disable_blocker(now()):
                 seated[s] = now() - start
         live = [s for s in live if s not in errors]

@@ -28,7 +28,14 @@ from yor_lift_fw import control as fwcontrol
 
 from yor_host.config import LiftConfig
 from yor_host.doctor.report import Record, finite
-from yor_host.hal.lift import LiftDriver, LiftError, SerialTransport, Transport
+from yor_host.hal.lift import (
+    PORT_FIX,
+    LiftDriver,
+    LiftError,
+    SerialTransport,
+    Transport,
+    not_a_serial_port,
+)
 
 POLL_S: Final[float] = 0.005
 """Service period of the doctor's wait loops (the supervisor's 200 Hz)."""
@@ -145,6 +152,10 @@ def check_lift(cfg: LiftConfig, rec: Record, now_fn: Callable[[], float],
             rec.problem("port_present", f"{port} not found",
                         "is the Pico plugged in? (ls /dev/ttyACM*; udev rule; "
                         "yor sim for a simulator)")
+            _skip_rest(rec, "port_present")
+            return
+        if kind := not_a_serial_port(port):
+            rec.problem("port_present", f"{port} is {kind}, not a serial port", PORT_FIX)
             _skip_rest(rec, "port_present")
             return
         rec.ok("port_present", f"{port} exists")

@@ -25,6 +25,7 @@ failures are counted and described, never raised into a control loop.
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import re
@@ -177,7 +178,21 @@ def open_bus(url: str, **bus_kwargs: Any) -> can.BusABC:
     try:
         return can.Bus(**kw, **bus_kwargs)
     except (can.CanError, OSError, ImportError, ValueError) as exc:
-        raise BusOpenError(f"cannot open CAN bus {url!r} ({spec.interface}): {exc}") from exc
+        raise BusOpenError(f"cannot open CAN bus {url!r} ({spec.interface}): {exc}"
+                           + _socketcan_hint(spec, exc)) from exc
+
+
+def _socketcan_hint(spec: BusSpec, exc: BaseException) -> str:
+    """The cause and the fix of the two SocketCAN failures a builder meets first."""
+    code = getattr(exc, "errno", None)
+    if spec.interface != "socketcan" or code not in (errno.EAFNOSUPPORT, errno.ENODEV):
+        return ""
+    if code == errno.EAFNOSUPPORT:
+        return ("; this kernel has no SocketCAN: on the robot load it (sudo modprobe can_raw; "
+                "docs/can.md); off the robot run yor sim and use the bus URL it prints "
+                f"(socketcand://127.0.0.1:PORT/{spec.channel})")
+    return (f"; no network interface {spec.channel!r}: plug in its USB-CAN adapter and bring "
+            f"it up (sudo scripts/can-up.sh {spec.channel}; ip -br link; docs/can.md)")
 
 
 def drain(bus: can.BusABC, handle: Callable[[can.Message], object], max_frames: int,

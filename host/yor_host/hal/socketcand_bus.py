@@ -39,8 +39,9 @@ more than 8 bytes, error frames, a remote request with DLC 0, an ID out of its r
 ``can.CanOperationError`` naming the field and the limit, and nothing is sent.
 
 TCP_NODELAY is set (python-can's ``tcp_tune``; the server sets it too, so no TCP_QUICKACK
-is needed). Connecting retries a refused connection for ``connect_timeout_s`` (10 s, as
-python-can's client); the handshake must finish within ``handshake_timeout_s``.
+is needed). A refused connection fails at once (nothing listens on that loopback port; python-can's
+client retries it for 10 s); other connect errors are retried for ``connect_timeout_s``; the
+handshake must finish within ``handshake_timeout_s``.
 """
 
 from __future__ import annotations
@@ -328,6 +329,11 @@ class SocketcandBus(can.BusABC):
                 return sock
             except OSError as exc:
                 sock.close()
+                if isinstance(exc, ConnectionRefusedError):  # nothing listens: nothing to wait for
+                    raise can.CanInitializationError(
+                        f"{self._where}: cannot connect: nothing listens on that port ({exc}): "
+                        "is yor sim running? use the URL it prints (the port changes per "
+                        "run)") from exc
                 if time.monotonic() >= deadline:
                     raise can.CanInitializationError(
                         f"{self._where}: cannot connect within {timeout_s:g} s: {exc}") from exc

@@ -242,7 +242,9 @@ class Supervisor:
         if s.state is new:
             return
         tr = Transition(now_s, s.sub.name, s.state, new, reason)
-        log.warning("%s: %s -> %s (%s)", tr.subsystem, tr.old.value, tr.new.value, reason)
+        # A stop (fault, e-stop) is a warning; an enable, a disable or a reset is routine.
+        level = logging.WARNING if new in (State.FAULT, State.ESTOPPED) else logging.INFO
+        log.log(level, "%s: %s -> %s (%s)", tr.subsystem, tr.old.value, tr.new.value, reason)
         self.transitions.append(tr)
         del self.transitions[:-1000]
         s.state = new
