@@ -10,8 +10,11 @@ time or the lock-step simulator. The wire layouts are the firmware's own (``yor_
 
 from __future__ import annotations
 
+import errno
 import logging
 import math
+import os
+import stat
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -47,6 +50,30 @@ class Transport(Protocol):
     def close(self) -> None: ...
 
 
+PORT_FIX = ("set lift.port in robot.toml (or --port) to the Pico's device, e.g. /dev/ttyACM0 "
+            "(ls /dev/ttyACM*)")
+
+
+def not_a_serial_port(path: str) -> str:
+    """What ``path`` is when the file alone shows it cannot be the Pico's port, without opening
+    it: "a directory", "a regular file", "a character device of class mem" (/dev/null: Linux
+    files it under another class than tty, in /sys/dev/char). "" when it may be one or does not
+    exist (opening it says so)."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return ""
+    if stat.S_ISDIR(st.st_mode):
+        return "a directory"
+    if stat.S_ISREG(st.st_mode):
+        return "a regular file"
+    if not stat.S_ISCHR(st.st_mode):
+        return "not a character device"
+    link = f"/sys/dev/char/{os.major(st.st_rdev)}:{os.minor(st.st_rdev)}/subsystem"
+    cls = os.path.basename(os.path.realpath(link)) if os.path.exists(link) else ""
+    return f"a character device of class {cls}" if cls and cls != "tty" else ""
+
+
 class SerialTransport:
     """The Pico's USB CDC port (or the simulator's pty) through pyserial."""
 
@@ -55,10 +82,16 @@ class SerialTransport:
 
         self.path = path
         self._serial_error = serial.SerialException
+        kind = not_a_serial_port(path)
+        if kind:
+            raise LiftError(f"lift port {path} is {kind}, not a serial port: {PORT_FIX}")
         try:
             self._port = serial.Serial(path, baudrate=115200, timeout=0,
                                        write_timeout=write_timeout_s, exclusive=True)
         except (OSError, serial.SerialException) as e:
+            if os.strerror(errno.ENOTTY) in str(e):  # opened, but it has no serial settings
+                raise LiftError(f"lift port {path} is not a terminal, not a serial port ({e}): "
+                                f"{PORT_FIX}") from e
             raise LiftError(f"cannot open lift port {path}: {e}") from e
 
     def read(self) -> bytes:
