@@ -111,6 +111,9 @@ class ArmSubsystem:
     # The park: "" (none), "approach", "seat", "seated"; `powered_off` once the disable went out.
     park_phase: str = ""
     powered_off: bool = False
+    # Since the disable: its motors reported off (the enabled bits read just after the disable
+    # are the old ones, no bring-up).
+    _seen_off: bool = False
     _park_ok_since: float = math.inf
     events: list[str] = field(default_factory=list)
 
@@ -247,7 +250,7 @@ class ArmSubsystem:
                    changes: list[Change]) -> bool:
         """Advance the park; False if a target was refused (the arm then holds)."""
         target = None
-        if from_rest or self._active is not command or not self.park_phase:
+        if from_rest or self._active != command or not self.park_phase:
             self.park_phase, target = "approach", pk.approach_pose(self.side)
         elif self.park_phase == "approach" and self.controller.trajectory_done:
             self.park_phase, target = "seat", pk.seat_pose(self.side)
@@ -282,7 +285,7 @@ class ArmSubsystem:
     def limit(self, command: ArmCommand, now_s: float, dt_s: float, from_rest: bool,
               source: Source) -> tuple[MitCommand | ArmDisable | None, list[Change]]:
         if self.powered_off:
-            if self.driver.state.all_enabled:  # brought up again (enable, MIT mode)
+            if self._brought_up():
                 self.powered_off = False
                 self.park_phase = ""
             else:
@@ -337,6 +340,7 @@ class ArmSubsystem:
         if isinstance(command, ArmDisable):
             self.driver.disable(now_s)  # 0x471, all motors: the arm now lies on its rest
             self.powered_off = True
+            self._seen_off = False
             self.events.append(f"{now_s:.3f} s: disabled ({command.reason})")
             return
         self.last_mit = command
@@ -361,6 +365,8 @@ class ArmSubsystem:
 
     def poll_feedback(self, now_s: float) -> Sequence[Feedback]:
         st = self.driver.state
+        if self.powered_off and not st.all_enabled:
+            self._seen_off = True  # (every step, whatever the supervisor's state)
         stamp = st.oldest_arrival_s(_STAMP_IDS)  # as fresh as the stalest joint/speed frame
         if not math.isfinite(stamp) or stamp <= self._seen:
             return ()
@@ -376,11 +382,19 @@ class ArmSubsystem:
     def clear_faults(self, now_s: float) -> None:
         self._active = None
 
+    def _brought_up(self) -> bool:
+        """A disabled arm is up again once its motors, seen off since the disable, all report
+        enabled (enable, MIT mode)."""
+        if not self.driver.state.all_enabled:
+            self._seen_off = True
+            return False
+        return self._seen_off
+
     def enable_blocker(self) -> str:
-        if self.powered_off and self.driver.state.all_enabled:
+        if self.powered_off and self._brought_up():
             self.powered_off = False  # brought up again
             self.park_phase = ""
-        if not self.driver.state.all_enabled:
+        if self.powered_off or not self.driver.state.all_enabled:
             return (f"{self.side} arm motors not all enabled: bring the arm up (enable, MIT "
                     "mode) before enabling it in the supervisor")
         return ""
