@@ -51,6 +51,7 @@ LAYERS: dict[str, tuple[int, str]] = {
     "yor_host.firmware_tools": (6, "app"),
     "yor_host.cli": (6, "app"),
     "yor_host.api": (6, "app"),
+    "yor_host.camera": (6, "app"),
     "hil_sim": (7, "simulator"),
 }
 

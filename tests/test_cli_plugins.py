@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-ROBOT_COMMANDS = {"lift", "swerve", "arms", "doctor", "supervise", "firmware",
+ROBOT_COMMANDS = {"lift", "swerve", "arms", "doctor", "supervise", "camera", "firmware",
                   # the network interface's (yor_host.cli.remote)
                   "keys", "state", "estop", "reset", "enable", "base", "goto", "arm", "grippers"}
 SIM_COMMANDS = {"sim", "demo", "faults", "map"}

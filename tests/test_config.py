@@ -183,7 +183,7 @@ def test_with_overrides_changes_one_key_and_leaves_the_original() -> None:
 
 def test_to_dict_round_trips() -> None:
     raw = to_dict(BASE)
-    assert set(raw) == {"lift", "safety", "base", "arms", "api", "nav"}
+    assert set(raw) == {"lift", "safety", "base", "arms", "api", "camera", "nav"}
     assert set(raw["nav"]) == {"mapping", "local_map", "planner", "tracker", "fusion",
                                "navigator", "grid", "mapping_process"}
     assert with_overrides(BASE, {}) == BASE

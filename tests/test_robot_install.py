@@ -31,7 +31,7 @@ r = ik.solve(ik.fk(q), q + 0.1)
 assert r.converged, r.describe()
 print("ik ok")
 """
-ROBOT_COMMANDS = {"lift", "swerve", "arms", "doctor", "supervise", "firmware",
+ROBOT_COMMANDS = {"lift", "swerve", "arms", "doctor", "supervise", "camera", "firmware",
                   # the network interface's (yor_host.cli.remote)
                   "keys", "state", "estop", "reset", "enable", "base", "goto", "arm", "grippers"}
 

@@ -17,6 +17,7 @@ from typing import Any, Final
 from yor_host.config.api import API_SPEC, ApiConfig, cross_checks_api
 from yor_host.config.arms import ARMS_SPEC, ArmsConfig
 from yor_host.config.base import BASE_SPEC, BaseConfig, cross_checks_base
+from yor_host.config.camera import CAMERA_SPEC, CameraConfig, cross_checks_camera
 from yor_host.config.lift import LIFT_SPEC, LiftConfig, cross_checks_lift
 from yor_host.config.nav import (
     NAV_KEYS_SPEC,
@@ -45,6 +46,7 @@ class RobotConfig:
     arms: ArmsConfig
     nav: NavConfig
     api: ApiConfig
+    camera: CameraConfig
     source: str = "<text>"
 
 
@@ -55,6 +57,7 @@ TABLES: Final[dict[str, tuple[type[Any], Mapping[str, Spec]]]] = {
     "base": (BaseConfig, BASE_SPEC),
     "arms": (ArmsConfig, ARMS_SPEC),
     "api": (ApiConfig, API_SPEC),
+    "camera": (CameraConfig, CAMERA_SPEC),
 }
 TABLE_NAMES: Final[tuple[str, ...]] = (*TABLES, "nav")
 
@@ -77,6 +80,7 @@ def _build(raw: Mapping[str, object], source: str) -> RobotConfig:
         problems.extend(cross_checks_safety(tables["safety"], tables["lift"]))
         problems.extend(cross_checks_base(tables["base"]))
         problems.extend(cross_checks_api(tables["api"]))
+        problems.extend(cross_checks_camera(tables["camera"], tables["api"]))
         problems.extend(cross_checks_nav(nav_sections, tables["base"], tables["safety"]))
         if not problems:
             nav = nav_params(nav_sections, problems)
@@ -84,7 +88,8 @@ def _build(raw: Mapping[str, object], source: str) -> RobotConfig:
         raise ConfigError(problems, source)
     assert nav is not None
     return RobotConfig(lift=tables["lift"], safety=tables["safety"], base=tables["base"],
-                       arms=tables["arms"], nav=nav, api=tables["api"], source=source)
+                       arms=tables["arms"], nav=nav, api=tables["api"],
+                       camera=tables["camera"], source=source)
 
 
 
