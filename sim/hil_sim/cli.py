@@ -260,6 +260,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     work = tempfile.TemporaryDirectory(prefix="yor-sim-")
     lift_truth = Path(work.name) / "lift_truth.json"
     env = {"YOR_SIM_SEED": str(args.seed), "YOR_SIM_TRUTH_PATH": str(lift_truth)}
+    if args.lift_counts_per_mm is not None:  # the encoder's true scale (yor lift calibrate)
+        env["YOR_SIM_PLANT"] = json.dumps({"encoder_counts_per_m": args.lift_counts_per_mm * 1e3})
     stop = {"now": False}
 
     def on_signal(_sig: int, _frame: object) -> None:
@@ -485,6 +487,8 @@ def register(sub: Subparsers) -> None:
                      help="do not send SLAM poses and depth clouds to `yor supervise`")
     sim.add_argument("--obstacles", choices=("tally", "none"), default="tally",
                      help="the navigation obstacles the depth camera sees (default tally)")
+    sim.add_argument("--lift-counts-per-mm", type=float, metavar="N", help="the lift encoder's "
+                     "true counts per mm (default 20, as robot.toml): yor lift calibrate finds it")
     sim.set_defaults(func=cmd_sim)
 
     fl = sub.add_parser("faults", help="run every fault against every subsystem in simulation")
