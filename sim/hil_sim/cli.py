@@ -274,7 +274,13 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
     buses = {name: pair(name) for name in ("swerve", "arm_left", "arm_right")}
     swerve_cfg = load_swerve_config()
-    base = EmulatedBase(buses["swerve"][0], SwervePlant(seed=args.seed), swerve_cfg)
+    from hil_sim.swerve_plant import on_blocks
+
+    plant = SwervePlant(on_blocks() if args.on_blocks else None, seed=args.seed)
+    base = EmulatedBase(buses["swerve"][0], plant, swerve_cfg)
+    if args.swap_motors:  # a wiring fault for yor swerve verify --motion to find
+        first, second = (m.split(":", 1) for m in args.swap_motors.split(","))
+        base.swap_motors((first[0], first[1]), (second[0], second[1]))
     arms = EmulatedArms(buses["arm_left"][0], buses["arm_right"][0])
     ids = {"left": robot.arms.left_gripper_id, "right": robot.arms.right_gripper_id}
     pico = EmulatedPico(env=env)
@@ -423,6 +429,22 @@ def cmd_faults(args: argparse.Namespace) -> int:
 
 
 # -- the entry point ---------------------------------------------------------------------------
+def _motor_pair(text: str) -> str:
+    """``MODULE:ROLE,MODULE:ROLE`` (modules FL FR RR RL, roles drive azimuth), checked."""
+    parts = text.split(",")
+    ok = len(parts) == 2 and all(
+        len(m.split(":")) == 2 and m.split(":")[0] in ("FL", "FR", "RR", "RL")
+        and m.split(":")[1] in ("drive", "azimuth") for m in parts)
+    if ok and parts[0].split(":")[1] != parts[1].split(":")[1]:
+        raise argparse.ArgumentTypeError(f"{text!r}: both motors must have the same role "
+                                         "(a drive with a drive, an azimuth with an azimuth)")
+    if not ok:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected MODULE:ROLE,MODULE:ROLE with modules FL, FR, RR, RL and roles "
+            "drive, azimuth (e.g. FL:drive,RR:drive)")
+    return text
+
+
 def register(sub: Subparsers) -> None:
     """Add the simulator's commands to the ``yor`` parser's sub-commands (the ``yor.commands``
     entry point ``sim`` of the ``yor-sim`` distribution)."""
@@ -487,6 +509,11 @@ def register(sub: Subparsers) -> None:
                      help="do not send SLAM poses and depth clouds to `yor supervise`")
     sim.add_argument("--obstacles", choices=("tally", "none"), default="tally",
                      help="the navigation obstacles the depth camera sees (default tally)")
+    sim.add_argument("--on-blocks", action="store_true", help="the base lifted onto blocks, "
+                     "wheels in the air (yor swerve verify --motion)")
+    sim.add_argument("--swap-motors", metavar="MODULE:ROLE,MODULE:ROLE", type=_motor_pair,
+                     help="cross two controllers' motor cables, e.g. FL:drive,RR:drive "
+                          "(yor swerve verify --motion finds it)")
     sim.add_argument("--lift-counts-per-mm", type=float, metavar="N", help="the lift encoder's "
                      "true counts per mm (default 20, as robot.toml): yor lift calibrate finds it")
     sim.set_defaults(func=cmd_sim)

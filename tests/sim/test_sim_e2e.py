@@ -203,3 +203,35 @@ def _arms_and_grippers_answer(devices: dict[str, dict[str, str]]) -> None:
         assert grip.read_state().temperature_c > 0
     finally:
         grip.disconnect()
+
+
+def test_a_sim_wiring_fault_is_named_when_malformed() -> None:
+    """``yor sim --swap-motors`` takes two controllers of the same role."""
+    for bad, says in (("FL:drive", "expected MODULE:ROLE,MODULE:ROLE"),
+                      ("FL:drive,XX:drive", "expected MODULE:ROLE,MODULE:ROLE"),
+                      ("FL:drive,RR:azimuth", "same role")):
+        r = _yor("sim", "--swap-motors", bad, "--json", timeout=60)
+        assert r.returncode == 2 and says in r.stderr, r.stderr
+
+
+@pytest.mark.slow  # a real-time yor sim and the motion check: ~20 s
+def test_yor_sim_on_blocks_with_crossed_drives_fails_the_motion_check_only() -> None:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    sim = subprocess.Popen([sys.executable, "-m", "yor_host.cli", "sim", "--json", "--no-sensors",
+                            "--on-blocks", "--swap-motors", "FL:drive,RR:drive"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                           cwd=REPO)
+    try:
+        assert sim.stdout is not None
+        base_url = json.loads(sim.stdout.readline())["devices"]["base"]["endpoint"]
+        ver = _yor("swerve", "verify", "--bus", base_url, "--json")
+        assert ver.returncode == 0, ver.stdout + ver.stderr
+        motion = _yor("swerve", "verify", "--motion", "--yes", "--bus", base_url, "--json",
+                      timeout=120)
+        assert motion.returncode == 1, motion.stdout + motion.stderr
+        text = motion.stdout
+        assert "drives of FL and RR swapped" in text, text
+        assert "on blocks" not in json.loads(text).get("error", ""), text
+    finally:
+        sim.terminate()
+        sim.wait(timeout=10)
