@@ -33,6 +33,7 @@ are left in ``.mutmut/<target>/mutants/`` for ``mutmut show <name>`` (run from
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import fnmatch
 import importlib
 import importlib.abc
@@ -45,6 +46,7 @@ import random
 import shutil
 import subprocess
 import sys
+import threading
 import time
 import types
 from collections.abc import Sequence
@@ -262,6 +264,9 @@ def _import_setup(name: str) -> None:
     if target.package == ALIAS[1]:
         sys.meta_path.insert(0, AliasFinder(*ALIAS))
     os.environ["CI"] = "true"  # the suite's derandomized hypothesis profile, as in CI
+    # The suite's background worker (tests/background.py) is a spawned process that imports the
+    # installed package, not the mutated copy: its fixtures would never see the mutant.
+    os.environ["YOR_TEST_INLINE"] = "1"
 
 
 def pytest_in(name: str, args: Sequence[str]) -> int:
@@ -281,32 +286,46 @@ AGAIN_TIMEOUT_S = 300.0
 AGAIN_TIMEOUT_RC = 124
 
 
-def again(name: str, tests: Sequence[str], match: Sequence[str] = ()) -> dict[str, int]:
+def again(name: str, tests: Sequence[str], match: Sequence[str] = (),
+          deselect: Sequence[str] = (), jobs: int = 1) -> dict[str, int]:
     """Each mutant the last run left alive, against ``tests`` only (new tests, a quick check):
-    its pytest exit status (1: killed). Saved beside the results as again.json."""
+    its pytest exit status (1: killed), ``jobs`` mutants at a time. ``deselect``: test ids left
+    out (e.g. a regression test of a fix made after the mutants were generated, which fails on
+    the unmutated copy too). Saved beside the results as again.json."""
     work = WORK / name
     mutants = work / "mutants"
     for t in tests:  # the tests as they are now (the run may have copied older ones)
         (mutants / t).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(REPO / t, mutants / t)
     _, alive = collect(name, use_again=False)
-    keys = [a.split(": ")[0] for a in alive if a.split(": ")[1] in ("survived", "no tests")]
+    keys = [a.split(": ")[0] for a in alive
+            if a.split(": ")[1] in ("survived", "no tests", "not checked")]
     saved = work / "again.json"
     out: dict[str, int] = json.loads(saved.read_text()) if saved.exists() else {}
     keys = [k for k in keys if out.get(k) not in (1, AGAIN_TIMEOUT_RC)  # killed earlier: stays
             and (not match or any(m in k for m in match))]
-    for i, key in enumerate(keys, 1):
+    args = [*tests, *(f"--deselect={d}" for d in deselect)]
+    lock = threading.Lock()
+    done = 0
+
+    def one(key: str) -> None:
+        nonlocal done
         env = {**os.environ, "MUTANT_UNDER_TEST": key}
         try:  # --pytest-in runs without the suite's per-test timeout: a hang is caught here
             rc = subprocess.call([sys.executable, str(Path(__file__).resolve()), "--pytest-in",
-                                  name, "--", *tests], env=env, stdout=subprocess.DEVNULL,
+                                  name, "--", *args], env=env, stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL, timeout=AGAIN_TIMEOUT_S)
         except subprocess.TimeoutExpired:  # killed by hanging (as mutmut counts a timeout)
             rc = AGAIN_TIMEOUT_RC
-        out[key] = rc
-        word = {1: "killed", AGAIN_TIMEOUT_RC: "t/o   "}.get(rc, "alive ")
-        print(f"   [{i}/{len(keys)}] {word} {key}", flush=True)
-        saved.write_text(json.dumps(out, indent=1))
+        with lock:
+            out[key] = rc
+            done += 1
+            word = {1: "killed", AGAIN_TIMEOUT_RC: "t/o   "}.get(rc, "alive ")
+            print(f"   [{done}/{len(keys)}] {word} {key}", flush=True)
+            saved.write_text(json.dumps(out, indent=1))
+
+    with concurrent.futures.ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        list(pool.map(one, keys))
     return out
 
 
@@ -497,6 +516,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="re-test the last run's mutants not killed against these test "
                              "files only (new tests: a quick check, no full run); the report "
                              "then shows the score before and after")
+    parser.add_argument("--deselect", action="append", default=[], metavar="TEST_ID",
+                        help="with --again: leave this test out (repeatable), e.g. a regression "
+                             "test of a fix made after the mutants were generated")
     parser.add_argument("--quick", nargs="+", metavar="TEST",
                         help="test the mutants not tested yet against these test files only "
                              "(--jobs at a time), not mutmut's per-mutant selection")
@@ -528,7 +550,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.again:
             print(f"== {name}: the mutants left alive, against {' '.join(args.again)}",
                   flush=True)
-            again(name, args.again, args.match)
+            again(name, args.again, args.match, args.deselect, args.jobs)
         elif not args.report_only:
             if not (args.resume and (WORK / name / "mutants").is_dir()):
                 prepare(name, TARGETS[name])
