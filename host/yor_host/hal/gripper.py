@@ -344,7 +344,8 @@ class GripperDriver:
             return [], dxl.COMM_RX_CORRUPT, 0
         return list(rx[_PKT_PARAMETER0 + 1:_PKT_PARAMETER0 + 1 + length]), result, rx[_PKT_ERROR]
 
-    def _write(self, address: int, size: int, value: int, what: str) -> None:
+    def _write(self, address: int, size: int, value: int, what: str,
+               retries: int | None = None) -> None:
         raw = value & ((1 << (8 * size)) - 1)
         data = list(raw.to_bytes(size, "little"))
         if b"\xff\xff\xfd" in bytes([0x03, address & 0xFF, address >> 8, *data]):
@@ -354,7 +355,7 @@ class GripperDriver:
                                "unstuffed (dynamixel_sdk defect); refused")
         self._txrx(f"write of {what} (addr {address}) = {value}",
                    lambda: _no_value(self._ph.writeTxRx(self._port, self.dxl_id, address, size,
-                                                        data)))
+                                                        data)), retries=retries)
 
     def answers(self) -> bool:
         """One ping, no retry: whether the servo answers at all (the SDK's ping timeout, about
@@ -472,9 +473,9 @@ class GripperDriver:
             units = 1
         return units
 
-    def _write_bus_watchdog(self) -> None:
+    def _write_bus_watchdog(self, retries: int | None = None) -> None:
         units = self._bus_watchdog_units()
-        self._write(ADDR_BUS_WATCHDOG, 1, units, "bus watchdog")
+        self._write(ADDR_BUS_WATCHDOG, 1, units, "bus watchdog", retries)
         self.bus_watchdog_ms = float(units * BUS_WATCHDOG_UNIT_MS)
 
     @property
@@ -482,14 +483,15 @@ class GripperDriver:
         """The Bus Watchdog as last written: on (``bus_watchdog_ms`` > 0) or off."""
         return self.bus_watchdog_ms > 0
 
-    def arm_bus_watchdog(self, armed: bool) -> None:
+    def arm_bus_watchdog(self, armed: bool, retries: int | None = None) -> None:
         """Switch the Bus Watchdog on (at ``bus_watchdog_ms``) or off (0), e.g. off while the jaw
-        squeezes an object (the watchdog's stop would loosen the grip), on before it moves."""
+        squeezes an object (the watchdog's stop would loosen the grip), on before it moves.
+        ``retries``: as for ``hold``."""
         with self._lock:
             if armed:
-                self._write_bus_watchdog()
+                self._write_bus_watchdog(retries)
             else:
-                self._write(ADDR_BUS_WATCHDOG, 1, 0, "bus watchdog")
+                self._write(ADDR_BUS_WATCHDOG, 1, 0, "bus watchdog", retries)
                 self.bus_watchdog_ms = 0.0
 
     def clear_bus_watchdog(self) -> None:
@@ -505,35 +507,39 @@ class GripperDriver:
     def _read_signed(self, address: int, size: int, what: str) -> int:
         return int.from_bytes(self._read(address, size, what), "little", signed=True)
 
-    def _write_goal_current(self, current_ma: float, name: str) -> float:
+    def _write_goal_current(self, current_ma: float, name: str,
+                            retries: int | None = None) -> float:
         unit = self._unit()
         ma = self._clamp(name, current_ma, 0.0, self.current_limit_ma, "mA",
                          f"the grip force ceiling (current limit) {self.current_limit_ma:.0f} mA")
         units = round(ma / unit)
-        self._write(ADDR_GOAL_CURRENT, 2, units, "goal current")
+        self._write(ADDR_GOAL_CURRENT, 2, units, "goal current", retries)
         return units * unit
 
-    def _check_alert(self, doing: str) -> None:
+    def _check_alert(self, doing: str, retries: int | None = None) -> None:
         if not self.alert:
             return
-        bits = self._read(ADDR_HARDWARE_ERROR, 1, "hardware error status")[0]
+        bits = self._read(ADDR_HARDWARE_ERROR, 1, "hardware error status", retries)[0]
         flags = hardware_error_names(bits)
         raise GripperHardwareError(
             f"{self._who} reports a hardware error while {doing}: {', '.join(flags) or 'alert'} "
             "(torque is off; reboot() clears it once the cause is gone)", flags)
 
     # -- commands ---------------------------------------------------------------------------
-    def set_position(self, position_rad: float, current_ma: float | None = None) -> float:
+    def set_position(self, position_rad: float, current_ma: float | None = None,
+                     retries: int | None = None) -> float:
         """Move the jaw to ``position_rad`` (clamped to the open..closed travel) pushing with at
-        most ``current_ma`` (default: the open current). Returns the goal current applied, mA."""
+        most ``current_ma`` (default: the open current). Returns the goal current applied, mA.
+        ``retries``: as for ``hold``."""
         lo, hi = sorted((self.open_rad, self.closed_rad))
         rad = self._clamp("position", position_rad, lo, hi, "rad",
                           f"jaw travel {lo:.3f}..{hi:.3f} rad")
         with self._lock:
             applied = self._write_goal_current(
-                self._open_current_ma() if current_ma is None else current_ma, "goal_current")
-            self._write(ADDR_GOAL_POSITION, 4, self.rad_to_ticks(rad), "goal position")
-            self._check_alert("moving the jaw")
+                self._open_current_ma() if current_ma is None else current_ma, "goal_current",
+                retries)
+            self._write(ADDR_GOAL_POSITION, 4, self.rad_to_ticks(rad), "goal position", retries)
+            self._check_alert("moving the jaw", retries)
         return applied
 
     def open(self) -> float:
@@ -546,7 +552,7 @@ class GripperDriver:
                                  self.grip_current_ma if current_limit_ma is None
                                  else current_limit_ma)
 
-    def hold(self) -> GripperState:
+    def hold(self, retries: int | None = None) -> GripperState:
         """The gripper's stop: stay where the jaw is and keep the grip current.
 
         A jaw squeezing an object keeps its goal (beyond the object) and goal current, so the
@@ -555,12 +561,15 @@ class GripperDriver:
         that goal even before its current has risen to count as ``gripping`` (mistaking a squeeze
         for a free jaw would loosen the grip: the box drops; the other mistake only lets a jaw at
         rest push on at its current limit).
+
+        ``retries``: each transaction's, default the driver's; 0 on a shared bus, where a
+        timeout retried at once is a second one that the other servos wait through.
         """
         with self._lock:
-            state = self.read_state()
+            state = self.read_state(retries)
             if not self.squeezing(state):
                 ticks = self.rad_to_ticks(state.position_rad)
-                self._write(ADDR_GOAL_POSITION, 4, ticks, "goal position")
+                self._write(ADDR_GOAL_POSITION, 4, ticks, "goal position", retries)
             return state
 
     def squeezing(self, state: GripperState) -> bool:

@@ -35,10 +35,17 @@ jaw no longer squeezing.
 
 Feedback: one state read per ``poll_period_s`` (also what feeds the servo's Bus Watchdog while
 the supervisor runs). A servo that stops answering costs the shared bus an SDK timeout per try
-(about 50 ms for a state read): the poll does not retry within a step (the next poll is the
-retry), and a servo that timed out ``SILENT_AFTER`` times in a row is only probed, with one
-single-try ping (about 36 ms) every ``SILENT_PROBE_S``, and sent nothing, so the other gripper's
-reads stay inside its own Bus Watchdog (tested: the other gripper stays ENABLED). Samples are
+(about 50 ms for a state read, 36 ms for a write), so its timeouts are kept apart by the other
+servo's transactions, in whichever order the two are stepped (the supervisor's: both polls, then
+both commands; the runtime's: each gripper's command and poll in turn). Every transaction of a
+step is tried once (``retries=0``: the next step is the retry; a connect and a reset's clearing
+keep the driver's retries); a servo that timed out is tried no more in that step, and in the next
+one only once the other servo (``others``) has had a transaction since (without one, from the
+step after). So at most one timeout falls between two packets to the other servo, inside its own
+Bus Watchdog, and the servo that timed out is tried again right after the other's turn (tested:
+the other gripper stays ENABLED, its hold or goal unchanged, when one stops answering as its hold
+or a goal is written). A servo that timed out ``SILENT_AFTER`` times in a row is only probed,
+with one single-try ping every ``SILENT_PROBE_S``, and sent nothing. Samples are
 stamped by the servo's own millisecond clock (Realtime Tick, unwrapped); the boot id is the
 driver's reboot count. Latched faults: the servo's hardware errors, torque found off, and its
 Bus Watchdog having fired (the host went silent: the servo stopped in place). ``clear_faults``
@@ -114,7 +121,16 @@ class GripperSubsystem:
     on throughout (the simulator measures what that does to a held box)."""
     silent: bool = False
     """``SILENT_AFTER`` timeouts in a row: only probed until it answers again, sent nothing."""
+    others: tuple[GripperDriver, ...] = ()
+    """The other servos' drivers on the shared bus (``build_grippers`` sets them)."""
     _timeouts: int = 0
+    _step: int = 0
+    """Steps seen (calls with a new ``now_s``)."""
+    _step_s: float = -math.inf
+    _timeout_step: int = -2
+    """The step of the newest timeout."""
+    _others_at: int = 0
+    """The other servos' transactions at that timeout."""
     _tick_prev: int | None = None
     _tick_ms: int = 0
     _same_tick: int = 0
@@ -162,11 +178,12 @@ class GripperSubsystem:
             self.send_stop(now_s)
             return
         self._holding = False
-        if command == self._sent or self.silent:
+        resting = not self._may_try(now_s)
+        if command == self._sent or self.silent or resting:
             return  # goals are edge-triggered: the servo keeps its goal until told otherwise
         try:
             self._arm_watchdog(True)  # before the jaw may move again
-            self.driver.set_position(command.position_rad, command.current_ma)
+            self.driver.set_position(command.position_rad, command.current_ma, retries=0)
             self._sent = command
         except GripperError as e:
             self._sent = None  # retried next step
@@ -176,10 +193,11 @@ class GripperSubsystem:
         """Hold (see the module docstring): the same for a command timeout and after a fault or
         an e-stop (``hard``): never a torque-off, which would drop what the jaw holds."""
         self._sent = None
-        if self._holding or self.silent:
+        resting = not self._may_try(now_s)
+        if self._holding or self.silent or resting:
             return GRIPPER_HOLD  # one hold write per stop; the servo keeps it
         try:
-            self.state = self.driver.hold()
+            self.state = self.driver.hold(retries=0)
             self._holding = True
         except GripperError as e:
             # A servo whose Bus Watchdog fired refuses goals, but has stopped in place itself;
@@ -188,7 +206,9 @@ class GripperSubsystem:
         return GRIPPER_HOLD
 
     def poll_feedback(self, now_s: float) -> Sequence[Feedback]:
-        if now_s - self._last_poll_s < (SILENT_PROBE_S if self.silent else self.poll_period_s):
+        resting = not self._may_try(now_s)
+        if resting or now_s - self._last_poll_s < (SILENT_PROBE_S if self.silent
+                                                    else self.poll_period_s):
             return ()
         self._last_poll_s = now_s
         if self.silent:
@@ -254,12 +274,27 @@ class GripperSubsystem:
         if drv.bus_watchdog_request_ms > 0 and drv.bus_watchdog_armed != armed:
             st = self.state
             if armed or st is None or not st.bus_watchdog_expired:
-                drv.arm_bus_watchdog(armed)
+                drv.arm_bus_watchdog(armed, retries=0)
+
+    def _may_try(self, now_s: float) -> bool:
+        """Counts the steps; after a timeout: not in its step, in the next only once another
+        servo has had a transaction (module docstring)."""
+        if now_s != self._step_s:
+            self._step_s = now_s
+            self._step += 1
+        if self._step == self._timeout_step + 1:
+            return self._others_transactions() > self._others_at
+        return self._step != self._timeout_step
+
+    def _others_transactions(self) -> int:
+        return sum(d.stats.transactions for d in self.others)
 
     def _failed(self, e: GripperError) -> None:
         if isinstance(e, (GripperTimeoutError, GripperPortError)):
             self._timeouts += 1  # a corrupt reply (GripperCommError) is retried next step
             self.silent = self._timeouts >= SILENT_AFTER
+            self._timeout_step = self._step  # the other servo's turn first
+            self._others_at = self._others_transactions()
         self._note(str(e))
 
     def _note(self, text: str) -> None:
@@ -293,6 +328,8 @@ def build_grippers(arms: ArmsConfig, port: str | None = None, *,
         subs[f"gripper_{side}"] = GripperSubsystem(
             f"gripper_{side}", side, driver, lim, arms.gripper_feedback_timeout_s,
             poll_period_s=poll_period_s)
+    for sub in subs.values():
+        sub.others = tuple(o.driver for o in subs.values() if o is not sub)
     return bus, subs
 
 
