@@ -194,5 +194,6 @@ def test_the_duty_never_exceeds_full_scale_whatever_the_gains() -> None:
     ctl.homed = True  # as after a verified homing: only the output bound is under test here
     ctl.step(0, 1000, False)  # the encoder's first reading: at rest
     assert ctl.set_velocity(p["v_max_um_s"], 0) == 0
-    duties = [ctl.step(5 * i, 1000, False)[0] for i in range(1, 6)]
+    # The speed governor lets |duty| grow by GOV_SLEW_PER_S: full scale after 20 periods.
+    duties = [ctl.step(5 * i, 1000, False)[0] for i in range(1, 26)]
     assert max(duties) == control.DUTY_FULL, duties  # saturated at full scale, not beyond

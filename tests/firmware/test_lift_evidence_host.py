@@ -53,7 +53,7 @@ def test_a_dead_encoder_homing_is_a_named_fault_in_telemetry_supervisor_and_stat
     s.spin(0.1)
     tel = drv.telemetry
     assert tel is not None and not tel.homed
-    assert fwcontrol.FAULT_NAMES[-3][1] == "homing_no_counts"
+    assert (fwcontrol.F_HOME_NO_COUNTS, "homing_no_counts") in fwcontrol.FAULT_NAMES
     assert "homing_no_counts" in tel.faults
     assert s.supervisor.state("lift") is State.FAULT
     assert "homing_no_counts" in (s.supervisor.latched_reason("lift") or "")

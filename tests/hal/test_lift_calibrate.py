@@ -244,7 +244,9 @@ def test_a_detuned_loop_shows_in_the_step() -> None:
     lagging = lc.step_response(weak_ff, weak_ff.cfg.lift, 0.91)
     assert lagging.rise_time_s is not None and ref.rise_time_s is not None
     assert lagging.rise_time_s >= 1.5 * lagging.profile_rise_time_s  # too little feed-forward
-    _, weak_kp = stepped({"kp_pos_per_s": 0.5})
+    # A weak position gain shows where the column lags its reference (here a little less
+    # feed-forward than the plant needs): the last mm crawls in (kp_pos 4 settles it in 0.5 s).
+    _, weak_kp = stepped({"kp_pos_per_s": 0.5, "kff_vel_duty_per_mm_s": 0.013})
     creeping = lc.step_response(weak_kp, weak_kp.cfg.lift, 0.91)
     assert ref.settle_time_s is not None and creeping.settle_time_s is not None
     assert creeping.settle_time_s >= 4.0 * ref.settle_time_s  # the last mm crawls in

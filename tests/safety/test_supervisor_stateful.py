@@ -322,10 +322,9 @@ class TestSupervisorStateful(SupervisorMachine.TestCase):  # type: ignore[misc,v
     pass
 
 
-@pytest.mark.xfail(strict=True, reason="firmware finding (issue #12): going down at the 35 mm/s "
-                   "cap the lift's velocity loop overshoots to 36.2 mm/s; the cap is reactive")
 def test_the_plant_stays_under_the_cap_going_down() -> None:
-    """Found by the machine above: up at the cap for 3 s, stop, then down at the cap."""
+    """Found by the machine above: up at the cap for 3 s, stop, then down at the cap (it once
+    reached 36.2 mm/s; the firmware's speed governor now holds it, 34.4 mm/s)."""
     rig = copy.deepcopy(homed_rig())
     rig.sup.enable("lift", rig.now)
     for v, ticks in ((0.035, 150), (0.0, 20), (-0.035, 120)):

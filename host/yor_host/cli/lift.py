@@ -59,6 +59,29 @@ def status_text(o: dict[str, Any]) -> str:
             f"{o['firmware_version']} ({o['implementation']})")
 
 
+def home_and_wait(session: SupervisedLift) -> None:
+    """Send HOME through the supervisor and wait until the board has homed *this* time.
+
+    A lift homed before reports homed and idle until HOME reaches the board, so done needs this
+    homing seen first: the state "homing", or homed cleared (HOME un-homes), after the command."""
+    from yor_host.commands import LiftCommand
+
+    cfg = session.cfg.lift
+    drv = session.driver
+    session.run(LiftCommand.home())
+    timeout = cfg.travel_m / cfg.homing_speed_mps * 1.5 + 5.0
+    started = [False]
+
+    def homed() -> bool:
+        t = drv.telemetry
+        if t is None:
+            return False
+        started[0] = started[0] or t.state == "homing" or not t.homed
+        return started[0] and t.homed and t.state == "idle"
+
+    session.wait_until(homed, timeout, "homing")
+
+
 def cmd_lift(args: argparse.Namespace) -> int:
     from yor_host.commands import LiftCommand, Source
     from yor_host.core.clock import RealClock
@@ -96,10 +119,7 @@ def cmd_lift(args: argparse.Namespace) -> int:
         elif action == "home":
             say("homing (the lift drives down to its bottom end)")
             session.enable()
-            session.run(LiftCommand.home())
-            timeout = cfg.travel_m / cfg.homing_speed_mps * 1.5 + 5.0
-            session.wait_until(lambda: driver.telemetry is not None and driver.telemetry.homed
-                               and driver.telemetry.state == "idle", timeout, "homing")
+            home_and_wait(session)
         elif action == "move":
             say(f"moving to {args.to:.3f} m")
             session.enable()

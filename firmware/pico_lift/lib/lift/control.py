@@ -11,6 +11,12 @@ turns it into duty. Anti-windup: the integrator is clamped to +-i_max and frozen
 saturates in the integrating direction; the reference never leads the measured travel by more
 than max_lag_um, so a long saturation cannot store a lurch in the reference either.
 
+The speed cap holds on the measurement, whatever the gains (``_duty_limit``, firmware constants):
+the column answers a duty change within a period, so the duty may grow only at GOV_SLEW_PER_S,
+and from GOV_ON of the cap up it is bounded by what the windowed speed and the duty that produced
+it say reaches GOV_T of the cap; a measured speed above the cap can only lower it. Above the cap by
+OVERSPEED_MARGIN_UM_S for OVERSPEED_MS while driving latches ``overspeed``.
+
 Homing takes a stall as the bottom end only on evidence (``_homing``, ``_home_verdict``): it first
 backs off up HOME_BACKOFF_UM (the encoder must count, in the right direction), then descends at
 v_home_um_s onto the end stop with the duty held to HOME_DUTY_MAX; the stall is accepted only when
@@ -49,8 +55,9 @@ F_WDT_RESET = 0x20  # this boot followed a watchdog reset (informational)
 F_HOME_NO_COUNTS = 0x40  # homing drove up and down and saw no counts: dead encoder or jam (latched)
 F_HOME_NOT_BOTTOM = 0x80  # homing's stall had not the bottom end stop's evidence (latched)
 F_TRAVEL = 0x100  # after homing the column's travel contradicted the configured one (latched)
+F_OVERSPEED = 0x200  # measured speed above the cap + OVERSPEED_MARGIN_UM_S while driving (latched)
 LATCHED = (F_STALL | F_ENCODER | F_ESTOP | F_HOMING | F_HOME_NO_COUNTS | F_HOME_NOT_BOTTOM
-           | F_TRAVEL)
+           | F_TRAVEL | F_OVERSPEED)
 FAULT_NAMES = (
     (F_STALL, "stall"),
     (F_ENCODER, "encoder"),
@@ -61,6 +68,7 @@ FAULT_NAMES = (
     (F_HOME_NO_COUNTS, "homing_no_counts"),
     (F_HOME_NOT_BOTTOM, "homing_not_bottom"),
     (F_TRAVEL, "travel_mismatch"),
+    (F_OVERSPEED, "overspeed"),
 )
 
 # Homing evidence (firmware constants, not parameters: the host cannot loosen them).
@@ -70,6 +78,16 @@ HOME_TOL_UM = 1000  # the descent must cover the back-off to within 1 mm
 HOME_SOFT_UM = 1000  # from half homing speed to standstill within 1 mm: a rigid stop
 TRAVEL_TOL_UM = 2000  # travel below -2 mm contradicts the zero
 
+# The speed governor (_duty_limit; firmware constants: no parameter loosens it).
+GOV_SLEW_PER_S = 10.0  # |duty| grows by at most 0.05 per 5 ms period
+GOV_ON = 0.25  # from a quarter of the cap up the measured speed bounds the duty
+GOV_T = 0.97  # ... aiming at 97 % of it: the window resolves 1.4 mm/s (one count)
+GOV_K = 0.5  # ... assuming at most twice the speed-per-duty that measurement shows
+# Overspeed: the windowed speed above the cap by 5 mm/s (3.5 counts in its 35 ms at 20 counts/mm;
+# the governor keeps it within 1.5 mm/s, one count, in simulation) for 50 ms (longer than the
+# window, so one count's noise cannot trip it) latches F_OVERSPEED.
+OVERSPEED_MARGIN_UM_S = 5000
+OVERSPEED_MS = 50
 _VEL_WINDOW = 8  # samples in the velocity estimate (40 ms at 200 Hz)
 _DT_MAX_MS = 50  # a longer gap (a stalled loop) is integrated as 50 ms
 
@@ -98,12 +116,14 @@ class LiftControl:
         self._last_counts = None
         self._hist_t = []
         self._hist_x = []
+        self._hist_d = []
         self._ref_pos = 0.0
         self._ref_vel = 0.0
         self._integ = 0.0
         self._vel_target = 0
         self._vel_cmd_ms = 0
         self._still_ms = 0
+        self._over_ms = 0
         self._settle_ms = 0
         self._home_ms = 0
         self._against_um = 0.0
@@ -202,6 +222,7 @@ class LiftControl:
         self._ref_vel = float(self.velocity_um_s) if state != HOMING else 0.0
         self._integ = 0.0
         self._still_ms = 0
+        self._over_ms = 0
         self._against_um = 0.0
 
     def _idle_outputs(self):
@@ -218,11 +239,14 @@ class LiftControl:
         self.travel_um = int((counts - self.zero_counts) * self._um_per_count)
         ht = self._hist_t
         hx = self._hist_x
+        hd = self._hist_d
         ht.append(now_ms)
         hx.append(self.travel_um)
+        hd.append(self.duty)  # the duty applied over the interval this sample ends
         if len(ht) > _VEL_WINDOW:
             ht.pop(0)
             hx.pop(0)
+            hd.pop(0)
         span = ticks.diff(ht[-1], ht[0])
         if span > 0:
             self.velocity_um_s = int((hx[-1] - hx[0]) * 1000 / span)
@@ -263,6 +287,8 @@ class LiftControl:
         if self.state in (IDLE, UNHOMED):
             self._idle_outputs()
             return 0, True
+        if self._overspeed(dt_ms):
+            return 0, False
 
         dt = dt_ms / 1000.0
         if self.state == HOMING:
@@ -286,6 +312,19 @@ class LiftControl:
             return 0, self.state != FAULT
         self.duty = int(duty * DUTY_FULL)
         return self.duty, True
+
+    def _overspeed(self, dt_ms):
+        """Driving, the measured speed above the cap by OVERSPEED_MARGIN_UM_S for OVERSPEED_MS
+        latches F_OVERSPEED (True): the governor should never let it happen."""
+        lim = self.p["v_max_um_s"] + OVERSPEED_MARGIN_UM_S
+        if self.velocity_um_s > lim or self.velocity_um_s < -lim:
+            self._over_ms += dt_ms
+        else:
+            self._over_ms = 0
+        if self._over_ms >= OVERSPEED_MS:
+            self._latch(F_OVERSPEED, FAULT)
+            return True
+        return False
 
     def _homing(self, dt_ms, dcounts, counts):
         p = self.p
@@ -360,6 +399,7 @@ class LiftControl:
         self.travel_um = 0
         self._hist_t = []
         self._hist_x = []
+        self._hist_d = []
         self.velocity_um_s = 0
         self.homed = True
         self.frontier_um = int(down_um)  # explored on the way down
@@ -436,7 +476,8 @@ class LiftControl:
             self._ref_pos += step
         v_cmd = self._track()
         # Settled: reference at the target, travel within tolerance for 100 ms -> brake and idle.
-        if self._ref_pos == self.target_um and abs(self.travel_um - self.target_um) <= p["pos_tol_um"]:
+        if (self._ref_pos == self.target_um
+                and abs(self.travel_um - self.target_um) <= p["pos_tol_um"]):
             self._settle_ms += int(dt * 1000)
             if self._settle_ms >= 100:
                 self.at_target = True
@@ -463,38 +504,45 @@ class LiftControl:
         p = self.p
         v_mm = v_cmd / 1000.0
         e_mm = (v_cmd - self.velocity_um_s) / 1000.0
+        hi = self._duty_limit(1, dt)
+        lo = -self._duty_limit(-1, dt)
         u = p["kff_vel"] * v_mm + p["kp_vel"] * e_mm + self._integ
-        saturated_up = u >= 1.0 and e_mm > 0
-        saturated_down = u <= -1.0 and e_mm < 0
+        # Anti-windup: no integration while the output is held in the integrating direction.
+        saturated_up = u >= hi and e_mm > 0
+        saturated_down = u <= lo and e_mm < 0
         if not (saturated_up or saturated_down):
             imax = p["i_max"]
             self._integ = _clamp(self._integ + p["ki_vel"] * e_mm * dt, -imax, imax)
         u = p["kff_vel"] * v_mm + p["kp_vel"] * e_mm + self._integ
-        # The speed cap holds on the measurement too. The column answers a duty change within a
-        # few ms, faster than the windowed estimate, so the last 5 ms are checked as well: above
-        # the cap, the duty is scaled down toward 90 % of it (and the integrator with it).
-        vmax = p["v_max_um_s"]
-        v_fast = self._fast_velocity()
-        if (v_fast > vmax and u > 0) or (v_fast < -vmax and u < 0):
-            scale = 0.9 * vmax / abs(v_fast)
-            u = self.duty / DUTY_FULL * scale if self.duty * u > 0 else 0.0
-            self._integ *= scale
-        # And the windowed estimate closing in on the cap (95 %) already holds the duty back.
-        v_soft = 0.95 * vmax
-        v = self.velocity_um_s
-        if (v > v_soft and u > 0) or (v < -v_soft and u < 0):
-            u = min(abs(u), abs(self.duty) / DUTY_FULL * v_soft / abs(v)) * (1 if u > 0 else -1)
-        return _clamp(u, -1.0, 1.0)
+        return _clamp(u, lo, hi)
 
-    def _fast_velocity(self):
-        # Over the last sample pair (5 ms): coarse (10 mm/s per count at 20 counts/mm) but fresh.
-        ht = self._hist_t
-        if len(ht) < 2:
-            return 0
-        span = ticks.diff(ht[-1], ht[-2])
-        if span <= 0:
-            return 0
-        return (self._hist_x[-1] - self._hist_x[-2]) * 1000 // span
+    def _duty_limit(self, sign, dt):
+        """The speed governor: the largest duty magnitude allowed this step in direction ``sign``.
+
+        Firmware constants, no parameter loosens it. The column answers a duty change within a
+        few ms, faster than any speed estimate the encoder allows (the windowed one lags ~20 ms),
+        so the duty may grow by at most GOV_SLEW_PER_S (a reversal starts from 0). Once the
+        windowed speed v in that direction is above GOV_ON of the cap, the duty is at most the
+        window's mean duty d plus (GOV_T cap - v) / (v / (GOV_K d)): the duty that reaches
+        GOV_T of the cap if the column's speed per duty were 1 / GOV_K times what v / d shows
+        (friction takes part of d, so the true slope is steeper than v / d). Above GOV_T of the
+        cap that bound is below d: a measured speed above the cap can only lower the duty."""
+        prev = sign * self.duty / DUTY_FULL
+        if prev < 0.0:
+            prev = 0.0
+        lim = prev + GOV_SLEW_PER_S * dt
+        vmax = self.p["v_max_um_s"]
+        v = sign * self.velocity_um_s
+        hd = self._hist_d
+        if v > GOV_ON * vmax and len(hd) > 1:
+            mean = 0
+            for d in hd[1:]:
+                mean += d
+            mean = sign * mean / ((len(hd) - 1) * DUTY_FULL)
+            held = mean * (1.0 + (GOV_T * vmax / v - 1.0) * GOV_K) if mean > 0 else 0.0
+            if held < lim:
+                lim = held
+        return lim if lim < 1.0 else 1.0
 
     def _check_motion(self, dt_ms, dcounts, duty):
         p = self.p
