@@ -27,7 +27,10 @@ runs the two one after the other, each with its own simulator, and reports both.
 ``loops`` (named child only): each loop's statistics over the window, from the runtime's own
 :class:`FixedRateLoop` records (the child dumps them on request, outside the CPU window):
 ``period_p50_s`` / ``period_p99_s`` / ``period_max_s`` of the periods the window saw, its
-``overruns`` and ``missed_deadlines``.
+``overruns`` and ``missed_deadlines``. A loaded machine makes the loops miss deadlines (fewer
+steps, so less CPU, not a cheaper runtime): ``loop_cpu_us_per_step`` is each loop thread's CPU
+per step and ``control_at_rate_core_s_per_s`` the control figure with every loop thread at its
+target rate (its CPU per step times its rate; the other threads as measured).
 
 Python 3.11 does not give its threads OS names, so the supervise process is started through
 this file (``--child``), which names every thread after its Python name
@@ -261,8 +264,22 @@ def measure(pids: dict[str, int], seconds: float, work: Any = None,
         threaded = [v for n, v in per_thread.items() if n.split(" (")[0] in mapping_threads]
         mapping = sum(threaded) if threaded else None
         control = procs["supervise"] - bench - sum(threaded)
+    # A loaded machine makes the loops miss deadlines (fewer steps, less CPU): each loop
+    # thread's CPU per step, and what it would use at its target rate.
+    per_step: dict[str, float] = {}
+    at_rate: dict[str, float] = {}
+    for name, st in (loops or {}).items():
+        spent = per_thread.get(name)
+        if spent is not None and st["iterations"] > 0:
+            per_step[name] = round(1e6 * spent * wall / st["iterations"], 1)
+            at_rate[name] = round(spent * wall / st["iterations"] / st["target_period_s"], 4)
+    control_at_rate = (control + sum(at_rate.values())
+                       - sum(per_thread[n] for n in at_rate)) if at_rate else None
     return {"seconds": round(wall, 2), "process_core_s_per_s": procs["supervise"],
             "control_core_s_per_s": round(control, 4),
+            "control_at_rate_core_s_per_s": (None if control_at_rate is None
+                                             else round(control_at_rate, 4)),
+            "loop_cpu_us_per_step": per_step, "loop_at_rate_core_s_per_s": at_rate,
             "mapping_core_s_per_s": None if mapping is None else round(mapping, 4),
             "mapping_in": "process" if worker is not None else "threads",
             "mapper_pid": worker, "mapper_pid_after": mapper_pid(sup),
@@ -470,6 +487,10 @@ def report(out: dict[str, Any]) -> None:
               f"{p['rss_mb']} MB (peak {p['rss_peak_mb']}); load average {p['loadavg_1min']}")
         print("  threads: " + ", ".join(f"{n} {v:.3f}" for n, v in
                                         p["per_thread_core_s_per_s"].items() if v > 0))
+        if p.get("control_at_rate_core_s_per_s") is not None:
+            print(f"  at every loop's target rate: control "
+                  f"{p['control_at_rate_core_s_per_s']:.3f} core-s/s; per step: "
+                  + ", ".join(f"{n} {v:g} us" for n, v in p["loop_cpu_us_per_step"].items()))
         print("  references: " + ", ".join(f"{n} {v:.3f}" for n, v in
                                            p["references_core_s_per_s"].items()))
         for name, st in (p.get("loops") or {}).items():

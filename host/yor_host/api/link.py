@@ -279,16 +279,24 @@ class SupervisorLink:
     def state(self) -> RobotState:
         """The robot's state: the supervisor's view plus the runtime's measurements."""
         with self._locked():
-            now = self.clock.now()
-            sup = self.supervisor
-            subs = {}
-            for name in sup.subsystems():
-                faults = sorted({f for fs in sup.device_faults(name).values() for f in fs})
-                subs[name] = SubsystemStatus(state=sup.state(name).value,
-                                             latched=sup.latched_reason(name), faults=faults)
-            estopped = sup.estop.latched
-            reason = sup.estop.reason if estopped else ""
-        measured = self.state_fn()  # outside the lock: it takes what it needs
+            view = self._supervisor_view()
+        return self._robot_state(view, self.state_fn())  # outside the lock: it takes its own
+
+    def _supervisor_view(self) -> tuple[float, dict[str, SubsystemStatus], bool, str]:
+        """(now, each subsystem's status, e-stop latched, its reason); with the lock held."""
+        now = self.clock.now()
+        sup = self.supervisor
+        subs = {}
+        for name in sup.subsystems():
+            faults = sorted({f for fs in sup.device_faults(name).values() for f in fs})
+            subs[name] = SubsystemStatus(state=sup.state(name).value,
+                                         latched=sup.latched_reason(name), faults=faults)
+        estopped = sup.estop.latched
+        return now, subs, estopped, sup.estop.reason if estopped else ""
+
+    def _robot_state(self, view: tuple[float, dict[str, SubsystemStatus], bool, str],
+                     measured: Measured) -> RobotState:
+        now, subs, estopped, reason = view
         if measured.nav is not None:
             subs["nav"] = SubsystemStatus(state=measured.nav.status)
         self._seq += 1

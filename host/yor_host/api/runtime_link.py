@@ -4,9 +4,12 @@ network interface: ONE place, used by ``yor supervise``.
 :func:`api_for` builds the :class:`~yor_host.api.server.ApiServer` (not started) over a
 :class:`RuntimeLink` around the runtime's supervisor, clock and re-entrant lock:
 
-- ``state_fn`` (:func:`measured_of`) turns the runtime's ``state()`` dict into the wire's
-  ``Measured``: the lift's telemetry, the base's odometry / fused pose and its *measured* body
-  velocity (the modules' measured states through the swerve kinematics), both arms (``q``,
+- :func:`measured_of` makes the wire's ``Measured`` (from the runtime's ``state()`` dict, the
+  reference, or read from the runtime directly: :func:`measure_locked`, the same values without
+  the dicts; :meth:`RuntimeLink.state` reads it and the supervisor's view under one hold of the
+  runtime's lock, the 100 Hz state message's path): the lift's telemetry, the base's
+  odometry / fused pose and its *measured* body velocity (the modules' measured states through
+  the swerve kinematics), both arms (``q``,
   ``qd``, the MIT law's torque at the measured state, the end effector relative to the top of the
   lift: present once all of them are known), the grippers, and the navigation's status. The link
   adds every subsystem's supervisor state and latched fault, so the state carries a member per
@@ -40,6 +43,7 @@ from yor_client.messages import (
     Measured,
     NavStatus,
     Pose2,
+    RobotState,
 )
 
 from yor_host.api.link import BusyError, SupervisorLink
@@ -48,6 +52,7 @@ from yor_host.config import RobotConfig
 from yor_host.core.errors import CommandError
 from yor_host.kinematics.se2 import SE2
 from yor_host.runtime.robot import RobotRuntime
+from yor_host.runtime.state import arm_arrays, nav_state, pose_dict
 
 __all__ = ["NAV_STATUS", "RuntimeLink", "RuntimeNavigation", "api_for", "link_for",
            "measured_of"]
@@ -154,6 +159,15 @@ class RuntimeLink(SupervisorLink):
             self.runtime.bring_up_arms(sides, ARM_BRING_UP_S)
         super().enable(source_name, subsystems)
 
+    def state(self) -> RobotState:
+        """As :meth:`SupervisorLink.state`, with the supervisor's view and the measurements read
+        under one hold of the runtime's lock (its loops wait once per state message, not
+        three times); the navigation's status and the fused pose outside it, as before."""
+        with self._locked():
+            view = self._supervisor_view()
+            inner = measure_locked(self.runtime)
+        return self._robot_state(view, measured_from(self.runtime, inner))
+
 
 def _pose2(p: Mapping[str, float] | None) -> Pose2 | None:
     return None if p is None else Pose2(p["x_m"], p["y_m"], p["theta_rad"])
@@ -184,17 +198,23 @@ def _measured_twist(runtime: RobotRuntime, timeout_s: float) -> tuple[float, flo
 
 def measured_of(runtime: RobotRuntime, st: Mapping[str, Any] | None = None, *,
                 lock_timeout_s: float = 0.05) -> Measured:
-    """The wire's ``Measured`` from the runtime's ``state()`` (taken now when not given).
+    """The wire's ``Measured`` from the runtime's ``state()`` dict when given (the reference
+    path), else read now from the runtime itself (:func:`measure_locked` under one hold of the
+    runtime's lock, then :func:`measured_from`: the same values, without building the snapshot's
+    dicts first).
 
-    ``state()`` waits for the runtime's lock without a bound; a runtime that holds it for longer
-    than ``lock_timeout_s`` (a step stuck in a driver) is refused first (``BusyError``), so the
-    server's thread, which also serves the e-stop socket, is not held up by it."""
+    A runtime that holds its lock for longer than ``lock_timeout_s`` (a step stuck in a driver)
+    is refused (``BusyError``), so the server's thread, which also serves the e-stop socket, is
+    not held up by it."""
     if st is None:
         if not runtime.lock.acquire(timeout=lock_timeout_s):
             raise BusyError(f"the runtime held its lock for more than {lock_timeout_s:.3f} s: "
                             "no state this time")
-        runtime.lock.release()
-        st = runtime.state(full=False)  # the measurements only: the link reads the rest
+        try:
+            inner = measure_locked(runtime)
+        finally:
+            runtime.lock.release()
+        return measured_from(runtime, inner)
     lift = None
     ls = st.get("lift")
     if ls is not None and ls.get("height_m") is not None:
@@ -211,14 +231,9 @@ def measured_of(runtime: RobotRuntime, st: Mapping[str, Any] | None = None, *,
     arms: dict[str, ArmState] = {}
     for side in ("left", "right"):
         a = st.get(f"arm_{side}")
-        if a is None or a.get("ee_pose") is None:
-            continue
-        q, qd, tau = _finite(a["q_rad"]), _finite(a["qd_radps"]), _finite(a["tau_nm"])
-        pos = _finite(a["ee_pose"]["position_m"])
-        quat = _finite(a["ee_pose"]["quat_wxyz"])
-        if q is None or qd is None or tau is None or pos is None or quat is None:
-            continue  # absent until every part is measured (the wire carries no NaN)
-        arms[side] = ArmState(q=q, qd=qd, tau=tau, ee_pos=pos, ee_quat=quat)
+        arm = None if a is None else _arm_of(a)
+        if arm is not None:
+            arms[side] = arm
     grippers: dict[str, GripperState] = {}
     for side in ("left", "right"):
         g = st.get(f"gripper_{side}")
@@ -226,6 +241,74 @@ def measured_of(runtime: RobotRuntime, st: Mapping[str, Any] | None = None, *,
             grippers[side] = GripperState(position_rad=float(g["position_rad"]),
                                           current_ma=float(g["effort_ma"]))
     return Measured(lift=lift, base=base, arms=arms, grippers=grippers, nav=_nav(st.get("nav")))
+
+
+def _arm_of(a: Mapping[str, Any]) -> ArmState | None:
+    if a.get("ee_pose") is None:
+        return None
+    q, qd, tau = _finite(a["q_rad"]), _finite(a["qd_radps"]), _finite(a["tau_nm"])
+    pos = _finite(a["ee_pose"]["position_m"])
+    quat = _finite(a["ee_pose"]["quat_wxyz"])
+    if q is None or qd is None or tau is None or pos is None or quat is None:
+        return None  # absent until every part is measured (the wire carries no NaN)
+    return ArmState(q=q, qd=qd, tau=tau, ee_pos=pos, ee_quat=quat)
+
+
+_Inner = tuple[LiftState | None, Pose2 | None, tuple[float, float, float] | None,
+               dict[str, ArmState], dict[str, GripperState]]
+
+
+def measure_locked(runtime: RobotRuntime) -> _Inner:
+    """The measurements read under the runtime's lock (the caller holds it): the lift, the
+    odometry and the measured twist, the arms, the grippers -- exactly what ``measured_of``
+    takes from ``state(full=False)`` (``tests/runtime/test_robot_runtime.py`` compares them)."""
+    w = runtime.wiring
+    lift = None
+    if w.lift is not None and w.lift_driver is not None:
+        tel = w.lift_driver.telemetry
+        if tel is not None and tel.height_m is not None:
+            lift = LiftState(height_m=float(tel.height_m), velocity_mps=float(tel.velocity_mps),
+                             homed=bool(tel.homed), moving=tel.state in _MOVING)
+    odom: Pose2 | None = None
+    twist: tuple[float, float, float] | None = None
+    if w.base is not None:
+        p = runtime.odometry_pose
+        odom = None if p is None else Pose2(p.x, p.y, p.theta)
+        drv = w.base_driver
+        states = None if drv is None else drv.module_states()  # type: ignore[attr-defined]
+        if states is not None:
+            s = drv.kinematics.to_chassis_speeds(states)  # type: ignore[union-attr]
+            v = (float(s.vx_mps), float(s.vy_mps), float(s.omega_radps))
+            twist = v if all(math.isfinite(x) for x in v) else None
+    arms: dict[str, ArmState] = {}
+    for side in ("left", "right"):
+        sub = w.arms.get(side)
+        parts = None if sub is None else arm_arrays(runtime, side, sub)
+        if parts is not None:
+            q, qd, tau, pos, quat = parts
+            arms[side] = ArmState(q=q, qd=qd, tau=tau, ee_pos=pos, ee_quat=quat)
+    grippers: dict[str, GripperState] = {}
+    for side in ("left", "right"):
+        g = w.grippers.get(side)
+        gs = None if g is None else g.state
+        if gs is not None and gs.position_rad is not None and gs.current_ma is not None:
+            grippers[side] = GripperState(position_rad=float(gs.position_rad),
+                                          current_ma=float(gs.current_ma))
+    return lift, odom, twist, arms, grippers
+
+
+def measured_from(runtime: RobotRuntime, inner: _Inner) -> Measured:
+    """``Measured`` from :func:`measure_locked`'s reading plus what is read outside the
+    runtime's lock: the fused pose and the navigation's status (under its own lock)."""
+    lift, odom, twist, arms, grippers = inner
+    nav = _nav(nav_state(runtime, lean=True))
+    base = None
+    if odom is not None and twist is not None:
+        stack = runtime.nav_stack
+        fused = None if stack is None else _pose2(pose_dict(stack.pose))
+        base = BaseState(odom=odom, fused=fused, vx_mps=twist[0], vy_mps=twist[1],
+                         omega_radps=twist[2])
+    return Measured(lift=lift, base=base, arms=arms, grippers=grippers, nav=nav)
 
 
 def _nav(n: Mapping[str, Any] | None) -> NavStatus:

@@ -238,6 +238,10 @@ class PiperDriver:
         # an enable: the arm may clear its MIT command) or a failed send forgets the last six.
         self.mit_refresh_s = mit_refresh_s
         self._mit_last: tuple[bytes, ...] | None = None
+        # The last send_mit's values, frames and clamps: a hold repeats its command at 200 Hz,
+        # and encoding is a function of the values alone.
+        self._mit_memo: tuple[tuple[list[float], ...], Sequence[bytes], tuple[Change, ...]] | None
+        self._mit_memo = None
         self._mit_last_s = -math.inf
 
     # -- receiving ----------------------------------------------------------------------------
@@ -344,12 +348,18 @@ class PiperDriver:
         for fname, col in zip(FIELDS, cols, strict=True):
             if len(col) != N:
                 raise PiperError(f"PiPER {self.name}: {fname} has {len(col)} values, need {N}")
-        try:  # one pass: every value checked finite, clamped (each clamp kept) and encoded
-            data, clamps = pf.encode_mit_arm(q_ref, qd_ref, kp, kd, tau_ff)
-        except PiperFrameError as exc:
-            arg = _MIT_FIELD_TO_ARG.get(exc.field or "", exc.field)
-            raise PiperError(f"PiPER {self.name}: joint {exc.joint} {arg} = {exc.value!r} "
-                             "refused (not a finite number); no MIT frame sent") from exc
+        key = (list(q_ref), list(qd_ref), list(kp), list(kd), list(tau_ff))
+        memo = self._mit_memo
+        if memo is not None and memo[0] == key:  # the same values as the last call: the same
+            data, clamps = memo[1], list(memo[2])  # frames and clamps (NaN never compares equal)
+        else:
+            try:  # one pass: every value checked finite, clamped (each clamp kept) and encoded
+                data, clamps = pf.encode_mit_arm(q_ref, qd_ref, kp, kd, tau_ff)
+            except PiperFrameError as exc:
+                arg = _MIT_FIELD_TO_ARG.get(exc.field or "", exc.field)
+                raise PiperError(f"PiPER {self.name}: joint {exc.joint} {arg} = {exc.value!r} "
+                                 "refused (not a finite number); no MIT frame sent") from exc
+            self._mit_memo = (key, data, tuple(clamps))
         self.last_command_s["mit"] = now
         self.last_clamps = clamps
         frames = tuple(data)

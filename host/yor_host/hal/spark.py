@@ -240,6 +240,13 @@ def _names(values: Mapping[str, sf.Value], suffix: str, sticky: bool) -> tuple[s
     return tuple(out)
 
 
+# A status frame's spec name -> the SparkStatus attribute holding its newest value (the base's
+# feedback looks several up per controller every 10 ms).
+_STATUS_ATTRS: Final[dict[str, str]] = {
+    "STATUS_0": "status0", "STATUS_1": "status1", "STATUS_2": "primary_encoder",
+    "STATUS_5": "duty_cycle_encoder", "LEGACY_STATUS_0": "legacy_status0"}
+
+
 @dataclass
 class SparkStatus:
     """The newest status of each kind from one controller (None until the first arrives)."""
@@ -256,14 +263,12 @@ class SparkStatus:
 
     def frame(self, name: str) -> Stamped | None:
         """The stamped value of a status frame by spec name (STATUS_0, 1, 2, 5, LEGACY...)."""
-        return {
-            "STATUS_0": self.status0, "STATUS_1": self.status1,
-            "STATUS_2": self.primary_encoder, "STATUS_5": self.duty_cycle_encoder,
-            "LEGACY_STATUS_0": self.legacy_status0,
-        }.get(name)
+        attr = _STATUS_ATTRS.get(name)
+        return None if attr is None else getattr(self, attr)
 
     def arrival_s(self, name: str) -> float:
-        got = self.frame(name)
+        attr = _STATUS_ATTRS.get(name)
+        got = None if attr is None else getattr(self, attr)
         return -math.inf if got is None else got.arrival_s
 
     def age_s(self, name: str, now_s: float) -> float:
@@ -376,6 +381,47 @@ def read_pair_frame(param_id: int) -> str:
 
 _READ_PREFIX = "READ_PARAMETER_"
 
+_Fields = Callable[[Mapping[str, sf.Value]], tuple[type[Stamped], dict[str, object]]]
+
+
+def _status0_fields(v: Mapping[str, sf.Value]) -> tuple[type[Stamped], dict[str, object]]:
+    return Status0, {
+        "applied_output": float(v["APPLIED_OUTPUT"]), "bus_voltage_v": float(v["VOLTAGE"]),
+        "current_a": float(v["CURRENT"]), "motor_temperature_c": float(v["MOTOR_TEMPERATURE"]),
+        "hard_forward_limit": bool(v["HARD_FORWARD_LIMIT_REACHED"]),
+        "hard_reverse_limit": bool(v["HARD_REVERSE_LIMIT_REACHED"]),
+        "soft_forward_limit": bool(v["SOFT_FORWARD_LIMIT_REACHED"]),
+        "soft_reverse_limit": bool(v["SOFT_REVERSE_LIMIT_REACHED"]),
+        "inverted": bool(v["INVERTED"]),
+        "primary_heartbeat_lock": bool(v["PRIMARY_HEARTBEAT_LOCK"])}
+
+
+def _status1_fields(v: Mapping[str, sf.Value]) -> tuple[type[Stamped], dict[str, object]]:
+    return Status1, {
+        "faults": _names(v, "_FAULT", False), "warnings": _names(v, "_WARNING", False),
+        "sticky_faults": _names(v, "_FAULT", True),
+        "sticky_warnings": _names(v, "_WARNING", True), "is_follower": bool(v["IS_FOLLOWER"])}
+
+
+def _encoder_fields(prefix: str) -> _Fields:
+    velocity, position = f"{prefix}_ENCODER_VELOCITY", f"{prefix}_ENCODER_POSITION"
+
+    def fields(v: Mapping[str, sf.Value]) -> tuple[type[Stamped], dict[str, object]]:
+        return EncoderStatus, {"velocity": float(v[velocity]), "position": float(v[position])}
+
+    return fields
+
+
+# The status frames every SPARK streams (the base receives ~1200 a second): the SparkStatus
+# attribute each lands in and how its value's fields come from the decoded signals.
+_HOT: Final[dict[str, tuple[str, _Fields]]] = {
+    "STATUS_0": ("status0", _status0_fields),
+    "STATUS_1": ("status1", _status1_fields),
+    "STATUS_2": ("primary_encoder", _encoder_fields("PRIMARY")),
+    "STATUS_5": ("duty_cycle_encoder", _encoder_fields("DUTY_CYCLE")),
+}
+_new = object.__new__
+
 
 class SparkController:
     """One SPARK on a SparkBus: commands are frame sends; replies land in typed, stamped state.
@@ -398,6 +444,8 @@ class SparkController:
         self.statuses_enabled_result: CodeReply | None = None
         self.rx_seq = 0  # increases with every frame handled (replies compare against it)
         self.decode_errors = 0
+        # hot status frame name -> (its last payload, the value's class, its decoded fields)
+        self._memo: dict[str, tuple[bytes, type[Stamped], dict[str, object]]] = {}
         bus.register(self)
 
     @property
@@ -493,6 +541,9 @@ class SparkController:
     # -- receive ------------------------------------------------------------------------------
     def handle(self, frame: sf.FrameDef, data: bytes, now_s: float) -> bool:
         """Decode one frame addressed to this device; False if it is not one a SPARK sends."""
+        hot = _HOT.get(frame.name)
+        if hot is not None:  # STATUS_0/1/2/5: most of what the base receives
+            return self._handle_status(frame.name, hot, data, now_s)
         try:
             values = sf.FRAMES.decode(frame.name, data)
         except sf.FrameError:
@@ -502,33 +553,7 @@ class SparkController:
         self.rx_seq += 1
         stamp = (now_s, self.rx_seq)
         st = self.status
-        if name == "STATUS_0":
-            st.status0 = Status0(
-                *stamp, applied_output=float(values["APPLIED_OUTPUT"]),
-                bus_voltage_v=float(values["VOLTAGE"]), current_a=float(values["CURRENT"]),
-                motor_temperature_c=float(values["MOTOR_TEMPERATURE"]),
-                hard_forward_limit=bool(values["HARD_FORWARD_LIMIT_REACHED"]),
-                hard_reverse_limit=bool(values["HARD_REVERSE_LIMIT_REACHED"]),
-                soft_forward_limit=bool(values["SOFT_FORWARD_LIMIT_REACHED"]),
-                soft_reverse_limit=bool(values["SOFT_REVERSE_LIMIT_REACHED"]),
-                inverted=bool(values["INVERTED"]),
-                primary_heartbeat_lock=bool(values["PRIMARY_HEARTBEAT_LOCK"]))
-        elif name == "STATUS_1":
-            st.status1 = Status1(
-                *stamp, faults=_names(values, "_FAULT", False),
-                warnings=_names(values, "_WARNING", False),
-                sticky_faults=_names(values, "_FAULT", True),
-                sticky_warnings=_names(values, "_WARNING", True),
-                is_follower=bool(values["IS_FOLLOWER"]))
-        elif name == "STATUS_2":
-            st.primary_encoder = EncoderStatus(
-                *stamp, velocity=float(values["PRIMARY_ENCODER_VELOCITY"]),
-                position=float(values["PRIMARY_ENCODER_POSITION"]))
-        elif name == "STATUS_5":
-            st.duty_cycle_encoder = EncoderStatus(
-                *stamp, velocity=float(values["DUTY_CYCLE_ENCODER_VELOCITY"]),
-                position=float(values["DUTY_CYCLE_ENCODER_POSITION"]))
-        elif name == "LEGACY_STATUS_0":
+        if name == "LEGACY_STATUS_0":
             st.legacy_status0 = LegacyStatus0(*stamp, faults_word=int(
                 values["FAULTS_AND_STICKY_FAULTS"]))
         elif name == "UNIQUE_ID_BROADCAST":
@@ -566,6 +591,35 @@ class SparkController:
         else:
             self.rx_seq -= 1
             return False  # a frame only a host sends (another host on the bus?)
+        st.last_frame_s = now_s
+        return True
+
+    def _handle_status(self, name: str, hot: tuple[str, _Fields], data: bytes,
+                       now_s: float) -> bool:
+        """:meth:`handle` for a hot status frame, the same stamped value: a payload equal to
+        the previous one of its kind is not decoded again (decoding is a function of the bytes
+        alone: a still wheel repeats its encoder frames, STATUS_1 its fault bits), and the
+        frozen value is made without its ``__init__``'s per-field ``object.__setattr__``."""
+        attr, fields_of = hot
+        memo = self._memo.get(name)
+        if memo is not None and memo[0] == data:
+            cls, fields = memo[1], memo[2]
+        else:
+            try:
+                values = sf.FRAMES.decode(name, data)
+            except sf.FrameError:
+                self.decode_errors += 1
+                return False
+            cls, fields = fields_of(values)
+            self._memo[name] = (bytes(data), cls, fields)
+        self.rx_seq += 1
+        value = _new(cls)
+        slots = value.__dict__
+        slots["arrival_s"] = now_s
+        slots["seq"] = self.rx_seq
+        slots.update(fields)
+        st = self.status
+        setattr(st, attr, value)
         st.last_frame_s = now_s
         return True
 

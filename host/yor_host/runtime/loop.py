@@ -288,43 +288,55 @@ class FixedRateLoop:
                 raise  # KeyboardInterrupt / SystemExit in run(): let the caller see it
 
     def _iterate(self, max_iterations: int | None) -> None:
+        # Everything the loop touches per iteration is bound once: after each sleep it runs on
+        # a cold CPU (other threads and processes ran meanwhile), where every attribute lookup
+        # counts (an empty 200 Hz loop here: ~85 -> ~75 us of thread CPU per iteration).
         period = self.period_s
         clock = self._clock
+        sleep = self._sleep
+        is_set = self._stop.is_set
+        step = self._step
+        lock = self._lock
+        add_period = self._periods.append
+        add_step = self._steps.append
+        floor = math.floor
         t0 = clock()
         index = 0  # deadline of the coming step: t0 + index * period
         done = 0
-        while not self._stop.is_set():
+        while not is_set():
             if max_iterations is not None and done >= max_iterations:
                 return
             deadline = t0 + index * period
             now = clock()
             if now < deadline:
-                self._sleep(deadline - now)
-                if self._stop.is_set():
+                sleep(deadline - now)
+                if is_set():
                     return
                 now = clock()
                 if now < deadline:  # woke early (a short sleep): wait again, do not step early
                     continue
             try:
-                self._step(now)
+                step(now)
             except Exception as exc:  # counted and reported; the loop keeps running
                 self._step_failed(exc)
             end = clock()
             done += 1
             # The first deadline strictly after the step's end (never one already passed).
-            late = max(0, math.floor((end - t0) / period) - index)
-            next_index = index + late + 1
-            with self._lock:
+            late = floor((end - t0) / period) - index
+            if late < 0:
+                late = 0
+            with lock:
                 self._iterations += 1
-                if not math.isnan(self._last_start):
-                    self._periods.append(now - self._last_start)
+                last = self._last_start
+                if last == last:  # not NaN: a period since the previous step's start
+                    add_period(now - last)
                 self._last_start = now
-                self._steps.append(end - now)
+                add_step(end - now)
                 if late > 0:
                     self._overruns += 1
                     self._missed += late
                 self._heartbeat = end
-            index = next_index
+            index += late + 1
 
     def _step_failed(self, exc: Exception) -> None:
         with self._lock:

@@ -47,7 +47,7 @@ from yor_host.safety.arm import ArmSubsystem
 if TYPE_CHECKING:
     from yor_host.runtime.robot import RobotRuntime
 
-__all__ = ["loops_summary", "nav_state", "pose_dict", "snapshot"]
+__all__ = ["arm_arrays", "arm_state", "loops_summary", "nav_state", "pose_dict", "snapshot"]
 
 # The loops' statistics (percentiles over up to 10k samples per loop, a sort each) are recomputed
 # this often for the 100 Hz state stream, outside the runtime's lock (bench/bench_runtime.py:
@@ -95,7 +95,7 @@ def snapshot(rt: RobotRuntime, full: bool = True) -> dict[str, Any]:
                 "last_output": {"vx_mps": last.vx_mps, "vy_mps": last.vy_mps,
                                 "omega_radps": last.omega_radps}})
         for side, sub in w.arms.items():
-            out[f"arm_{side}"].update(_arm_state(rt, side, sub))
+            out[f"arm_{side}"].update(arm_state(rt, side, sub))
         for side, sub in w.grippers.items():
             gs = sub.state
             out[f"gripper_{side}"].update({
@@ -125,28 +125,37 @@ def loops_summary(rt: RobotRuntime, now: float) -> dict[str, dict[str, object]]:
     return rt._loop_summary
 
 
-def nav_state(rt: RobotRuntime) -> dict[str, Any]:
-    """The snapshot's ``nav`` member (the module docstring), under the navigation's lock."""
+def nav_state(rt: RobotRuntime, lean: bool = False) -> dict[str, Any]:
+    """The snapshot's ``nav`` member (the module docstring), under the navigation's lock.
+
+    ``lean=True``: only what the network interface's state message carries (``configured``,
+    ``mode``, ``phase``, ``goal``, ``frame``, ``stop_reason``, ``slam_poses``, ``clouds``,
+    ``mapper``), the same values; not the counters (``plans``, ``map_updates``, ...,
+    ``mapper_counts``), which it does not read."""
     stack = rt.nav_stack
     if stack is None:
         return {"configured": False}
     with rt.nav_lock:
         status = stack.navigator.status()
         goal = status.goal
+        mapper = ("threads" if not rt.cfg.nav.mapping_process else
+                  "not started" if rt.mapper is None else rt.mapper.status)
         out: dict[str, Any] = {
             "configured": True, "mode": rt._nav_mode, "phase": status.phase.value,
             "goal": None if goal is None else {**(pose_dict(goal.pose) or {}),
                                                "dock": goal.dock, "name": goal.name},
-            "frame": "map", "stop_reason": status.stop_reason or rt._nav_note,
-            "plans": status.plans,
-            "map_updates": stack.map_updates, "cost_updates": stack.cost_updates,
-            "slam_ok": stack.slam_ok, "slam_poses": rt._slam_count,
-            "slam_verdicts": dict(rt._slam_verdicts),
-            "clouds": rt._cloud_seq,
-            "mapper": ("threads" if not rt.cfg.nav.mapping_process else
-                       "not started" if rt.mapper is None else rt.mapper.status)}
-        if rt.mapper is not None:
-            out["mapper_counts"] = rt.mapper.counts()
+            "frame": "map", "stop_reason": status.stop_reason or rt._nav_note}
+        if lean:
+            out.update({"slam_poses": rt._slam_count, "clouds": rt._cloud_seq,
+                        "mapper": mapper})
+        else:
+            out.update({"plans": status.plans,
+                        "map_updates": stack.map_updates, "cost_updates": stack.cost_updates,
+                        "slam_ok": stack.slam_ok, "slam_poses": rt._slam_count,
+                        "slam_verdicts": dict(rt._slam_verdicts),
+                        "clouds": rt._cloud_seq, "mapper": mapper})
+            if rt.mapper is not None:
+                out["mapper_counts"] = rt.mapper.counts()
         move = rt._move
         if move is not None:
             out.update({"phase": rt._move_phase, "frame": rt._move_frame,
@@ -170,7 +179,8 @@ _EE_CACHE: weakref.WeakKeyDictionary[Any, dict[str, tuple[tuple[float, ...], Any
     weakref.WeakKeyDictionary())
 
 
-def _arm_state(rt: RobotRuntime, side: str, sub: ArmSubsystem) -> dict[str, Any]:
+def arm_state(rt: RobotRuntime, side: str, sub: ArmSubsystem) -> dict[str, Any]:
+    """The snapshot's ``arm_*`` measurements (the module docstring); with the runtime's lock."""
     st = sub.driver.state
     q, qd = list(st.q), list(st.qd)
     q_ok = math.isfinite(sum(q))  # a NaN/inf anywhere makes the sum non-finite
@@ -199,3 +209,47 @@ def _arm_state(rt: RobotRuntime, side: str, sub: ArmSubsystem) -> dict[str, Any]
     return {"q_rad": _floats(q), "qd_radps": _floats(qd),
             "current_a": _floats(st.current), "tau_nm": tau, "ee_pose": ee,
             "enabled": st.all_enabled, "park_phase": sub.park_phase}
+
+
+def _array(values: list[float | None]) -> np.ndarray | None:
+    """``values`` as float64, or None when one is missing or not finite (the wire has no NaN)."""
+    if None in values or not math.isfinite(sum(values)):  # type: ignore[arg-type]
+        return None
+    return np.asarray(values, dtype=np.float64)
+
+
+def arm_arrays(rt: RobotRuntime, side: str,
+               sub: ArmSubsystem) -> tuple[np.ndarray, ...] | None:
+    """The state message's arm members from :func:`arm_state`'s values, as float64 arrays:
+    ``(q, qd, tau, ee_position, ee_quat_wxyz)``, or None until every one is measured and
+    finite. The same numbers (the same arithmetic, the same end-effector cache) without the
+    snapshot's lists and copies; with the runtime's lock."""
+    model = rt.wiring.arm_model
+    mit = getattr(sub, "last_mit", None)
+    if model is None or mit is None:
+        return None
+    st = sub.driver.state
+    q, qd = list(st.q), list(st.qd)
+    if not (math.isfinite(sum(q)) and math.isfinite(sum(qd))):
+        return None
+    kp, qr, kd, qdr, ff = (np.asarray(v, dtype=float).tolist() for v in (
+        mit.kp, mit.q_ref, mit.kd, mit.qd_ref, mit.tau_ff))
+    tau = [kp[j] * (qr[j] - q[j]) + kd[j] * (qdr[j] - qd[j]) + ff[j] for j in range(len(q))]
+    if not math.isfinite(sum(tau)):
+        return None
+    travel = float(sub.lift_travel_m())
+    key = (*q, travel)
+    cache = _EE_CACHE.setdefault(rt, {})
+    hit = cache.get(side)
+    if hit is not None and hit[0] == key:
+        ee = hit[1]
+    else:
+        pos, quat = model.ee_pose(side, np.asarray(q, dtype=float),  # type: ignore[arg-type]
+                                  travel)
+        ee = {"position_m": _floats(pos.tolist()), "quat_wxyz": _floats(quat.tolist())}
+        cache[side] = (key, ee)
+    pos_a, quat_a = _array(ee["position_m"]), _array(ee["quat_wxyz"])
+    if pos_a is None or quat_a is None:
+        return None
+    return (np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64),
+            np.asarray(tau, dtype=np.float64), pos_a, quat_a)

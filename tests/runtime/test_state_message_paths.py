@@ -1,0 +1,45 @@
+"""The network interface's 100 Hz state message is read from the runtime directly
+(yor_host.api.runtime_link.measure_locked, RuntimeLink.state): byte for byte what the runtime's
+``state()`` snapshot gives through the reference path, against the simulator's devices."""
+
+from __future__ import annotations
+
+import time
+
+import msgspec
+from runtime_rig import start_devices
+from yor_client import messages as m
+
+from yor_host.api.link import SupervisorLink
+from yor_host.api.runtime_link import link_for, measured_of
+from yor_host.config import load_config
+from yor_host.runtime.robot import RobotRuntime
+
+
+def test_the_state_message_read_directly_equals_the_snapshots_byte_for_byte() -> None:
+    cfg = load_config()
+    devs = start_devices()
+    rt = RobotRuntime(cfg, lift_transport=devs.lift.open, can_buses=devs.host_buses)
+    try:
+        with rt:
+            link = link_for(rt, cfg)
+            end = time.monotonic() + 30.0
+            while True:
+                with rt.lock:  # the loops wait: both paths read the same instant
+                    direct, reference = measured_of(rt), measured_of(rt, rt.state())
+                if set(direct.arms) == {"left", "right"} and direct.base and direct.lift:
+                    break
+                assert time.monotonic() < end, ("arms, base and lift measured", direct)
+                time.sleep(0.05)
+            assert m.encode(m.RobotState(stamp_s=0.0, seq=0, **msgspec.structs.asdict(direct))) \
+                == m.encode(m.RobotState(stamp_s=0.0, seq=0, **msgspec.structs.asdict(reference)))
+            with rt.lock:  # RuntimeLink.state (one lock) against SupervisorLink.state's path
+                ours, theirs = link.state(), SupervisorLink.state(link)
+            ours.stamp_s = theirs.stamp_s = 0.0
+            ours.seq = theirs.seq = 0
+            assert m.encode(ours) == m.encode(theirs)
+            assert ours.arms and ours.base is not None and set(ours.subsystems) >= {
+                "lift", "base", "arm_left", "arm_right", "nav"}
+    finally:
+        rt.stop()
+        devs.close()
