@@ -26,23 +26,8 @@ def supervised(cfg: RobotConfig, sim: LiftLockstep) -> SupervisedLift:
 
 def home(session: SupervisedLift) -> float:
     """Home through the supervisor; returns the time it took (s)."""
-    cfg = session.cfg.lift
     t0 = session.clock.now()
-    session.run(LiftCommand.home())
-    timeout = cfg.travel_m / cfg.homing_speed_mps * 1.5 + 5.0
-    drv = session.driver
-    # A lift homed before reports homed and idle until HOME reaches the board: done only once
-    # this homing was seen (the state "homing", or homed cleared: HOME un-homes).
-    started = [False]
-
-    def homed() -> bool:
-        t = drv.telemetry
-        if t is None:
-            return False
-        started[0] = started[0] or t.state == "homing" or not t.homed
-        return started[0] and t.homed and t.state == "idle"
-
-    session.wait_until(homed, timeout, "homing")
+    session.home()  # waits for this homing, also on a lift homed before
     session.stop()
     return session.clock.now() - t0
 

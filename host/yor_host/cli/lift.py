@@ -62,24 +62,9 @@ def status_text(o: dict[str, Any]) -> str:
 def home_and_wait(session: SupervisedLift) -> None:
     """Send HOME through the supervisor and wait until the board has homed *this* time.
 
-    A lift homed before reports homed and idle until HOME reaches the board, so done needs this
-    homing seen first: the state "homing", or homed cleared (HOME un-homes), after the command."""
-    from yor_host.commands import LiftCommand
-
-    cfg = session.cfg.lift
-    drv = session.driver
-    session.run(LiftCommand.home())
-    timeout = cfg.travel_m / cfg.homing_speed_mps * 1.5 + 5.0
-    started = [False]
-
-    def homed() -> bool:
-        t = drv.telemetry
-        if t is None:
-            return False
-        started[0] = started[0] or t.state == "homing" or not t.homed
-        return started[0] and t.homed and t.state == "idle"
-
-    session.wait_until(homed, timeout, "homing")
+    A lift homed before reports homed and idle until HOME reaches the board: see
+    ``SupervisedLift.home``, which waits for this homing."""
+    session.home()
 
 
 def cmd_lift(args: argparse.Namespace) -> int:

@@ -90,6 +90,8 @@ class LiftSession(Protocol):
 
     def stop(self) -> None: ...
 
+    def home(self, timeout_s: float | None = None) -> None: ...
+
     def spin(self, duration_s: float) -> None: ...
 
     def wait_until(self, pred: Callable[[], bool], timeout_s: float, what: str,
@@ -204,19 +206,9 @@ class Calibration:
 
 
 def _wait_homed(session: LiftSession, lift: LiftConfig) -> None:
-    drv = session.driver
-    session.run(LiftCommand.home())
-    timeout = lift.travel_m / lift.homing_speed_mps * 1.5 + HOME_TIMEOUT_MARGIN_S
-    started = [False]  # a lift homed before shows homed and idle until HOME reaches it
-
-    def homed() -> bool:
-        t = drv.telemetry
-        if t is None:
-            return False
-        started[0] = started[0] or t.state == "homing" or not t.homed
-        return started[0] and t.homed and t.state == "idle"
-
-    session.wait_until(homed, timeout, "homing")
+    """Home (waiting for this homing, also on a lift homed before) with ``lift``'s timeout: the
+    scale homed on may differ from the session's."""
+    session.home(lift.travel_m / lift.homing_speed_mps * 1.5 + HOME_TIMEOUT_MARGIN_S)
     session.stop()
     session.spin(0.05)
 

@@ -128,6 +128,29 @@ class SupervisedLift:
     def stop(self) -> None:
         self.command = LIFT_STOP
 
+    def home(self, timeout_s: float | None = None) -> None:
+        """Home through the supervisor and wait until this homing is done (default timeout: 1.5
+        times the travel at homing speed, plus 5 s); the command stays HOME (``stop`` ends it).
+
+        A lift homed before reports homed and idle until HOME reaches the board, so done needs
+        this homing seen first: the state "homing", or homed cleared (HOME un-homes), after the
+        command."""
+        cfg = self.cfg.lift
+        if timeout_s is None:
+            timeout_s = cfg.travel_m / cfg.homing_speed_mps * 1.5 + 5.0
+        self.run(LiftCommand.home())
+        started = False
+
+        def homed() -> bool:
+            nonlocal started
+            t = self.driver.telemetry
+            if t is None:
+                return False
+            started = started or t.state == "homing" or not t.homed
+            return started and t.homed and t.state == "idle"
+
+        self.wait_until(homed, timeout_s, "homing")
+
     def telemetry_settled(self, height_m: float | None = None) -> bool:
         tel = self.driver.telemetry
         if tel is None or tel.state != "idle":
