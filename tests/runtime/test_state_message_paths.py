@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 
 import msgspec
+import numpy as np
 from runtime_rig import start_devices
 from yor_client import messages as m
 
@@ -33,6 +34,19 @@ def test_the_state_message_read_directly_equals_the_snapshots_byte_for_byte() ->
                 time.sleep(0.05)
             assert m.encode(m.RobotState(stamp_s=0.0, seq=0, **msgspec.structs.asdict(direct))) \
                 == m.encode(m.RobotState(stamp_s=0.0, seq=0, **msgspec.structs.asdict(reference)))
+            # The torque both paths share, from the arm's last MIT command at its measured
+            # (q, qd), computed here on its own: kp (q_ref - q) + kd (qd_ref - qd) + tau_ff.
+            with rt.lock:
+                direct = measured_of(rt)
+                for side, arm in direct.arms.items():
+                    sub = rt.wiring.arms[side]
+                    mit, st = sub.last_mit, sub.driver.state
+                    expected = (np.asarray(mit.kp) * (np.asarray(mit.q_ref) - np.asarray(st.q))
+                                + np.asarray(mit.kd) * (np.asarray(mit.qd_ref)
+                                                        - np.asarray(st.qd))
+                                + np.asarray(mit.tau_ff))
+                    np.testing.assert_allclose(arm.tau, expected, rtol=1e-12, atol=1e-12)
+                    np.testing.assert_array_equal(arm.q, np.asarray(st.q, dtype=np.float64))
             with rt.lock:  # RuntimeLink.state (one lock) against SupervisorLink.state's path
                 ours, theirs = link.state(), SupervisorLink.state(link)
             ours.stamp_s = theirs.stamp_s = 0.0

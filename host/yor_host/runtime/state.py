@@ -187,28 +187,40 @@ def arm_state(rt: RobotRuntime, side: str, sub: ArmSubsystem) -> dict[str, Any]:
     tau = None
     mit = getattr(sub, "last_mit", None)
     if mit is not None and q_ok and math.isfinite(sum(qd)):
-        kp, qr, kd, qdr, ff = (np.asarray(v, dtype=float).tolist() for v in (
-            mit.kp, mit.q_ref, mit.kd, mit.qd_ref, mit.tau_ff))
-        tau = _floats(kp[j] * (qr[j] - q[j]) + kd[j] * (qdr[j] - qd[j]) + ff[j]
-                      for j in range(len(q)))
+        tau = _floats(_mit_torque(mit, q, qd))
     ee = None
     model = rt.wiring.arm_model
     if model is not None and q_ok:
-        travel = float(sub.lift_travel_m())
-        key = (*q, travel)
-        cache = _EE_CACHE.setdefault(rt, {})
-        hit = cache.get(side)
-        if hit is not None and hit[0] == key:
-            ee = hit[1]
-        else:
-            pos, quat = model.ee_pose(side, np.asarray(q, dtype=float),  # type: ignore[arg-type]
-                                      travel)
-            ee = {"position_m": _floats(pos.tolist()), "quat_wxyz": _floats(quat.tolist())}
-            cache[side] = (key, ee)
+        ee = _ee_pose(rt, side, sub, model, q)
         ee = {k: list(v) for k, v in ee.items()}  # the caller may change its copy
     return {"q_rad": _floats(q), "qd_radps": _floats(qd),
             "current_a": _floats(st.current), "tau_nm": tau, "ee_pose": ee,
             "enabled": st.all_enabled, "park_phase": sub.park_phase}
+
+
+def _mit_torque(mit: Any, q: list[float], qd: list[float]) -> list[float]:
+    """The joint torques the last MIT command asks at (q, qd): kp (q_ref - q) + kd (qd_ref - qd)
+    + tau_ff, per joint."""
+    kp, qr, kd, qdr, ff = (np.asarray(v, dtype=float).tolist() for v in (
+        mit.kp, mit.q_ref, mit.kd, mit.qd_ref, mit.tau_ff))
+    return [kp[j] * (qr[j] - q[j]) + kd[j] * (qdr[j] - qd[j]) + ff[j] for j in range(len(q))]
+
+
+def _ee_pose(rt: RobotRuntime, side: str, sub: ArmSubsystem, model: Any,
+             q: list[float]) -> dict[str, list[float | None]]:
+    """The arm's EE pose relative to the top of the lift, cached per (q, lift travel): the
+    runtime's one copy, shared by the snapshot and the state message (do not change it)."""
+    travel = float(sub.lift_travel_m())
+    key = (*q, travel)
+    cache = _EE_CACHE.setdefault(rt, {})
+    hit = cache.get(side)
+    if hit is not None and hit[0] == key:
+        ee: dict[str, list[float | None]] = hit[1]
+        return ee
+    pos, quat = model.ee_pose(side, np.asarray(q, dtype=float), travel)
+    ee = {"position_m": _floats(pos.tolist()), "quat_wxyz": _floats(quat.tolist())}
+    cache[side] = (key, ee)
+    return ee
 
 
 def _array(values: list[float | None]) -> np.ndarray | None:
@@ -232,22 +244,10 @@ def arm_arrays(rt: RobotRuntime, side: str,
     q, qd = list(st.q), list(st.qd)
     if not (math.isfinite(sum(q)) and math.isfinite(sum(qd))):
         return None
-    kp, qr, kd, qdr, ff = (np.asarray(v, dtype=float).tolist() for v in (
-        mit.kp, mit.q_ref, mit.kd, mit.qd_ref, mit.tau_ff))
-    tau = [kp[j] * (qr[j] - q[j]) + kd[j] * (qdr[j] - qd[j]) + ff[j] for j in range(len(q))]
+    tau = _mit_torque(mit, q, qd)
     if not math.isfinite(sum(tau)):
         return None
-    travel = float(sub.lift_travel_m())
-    key = (*q, travel)
-    cache = _EE_CACHE.setdefault(rt, {})
-    hit = cache.get(side)
-    if hit is not None and hit[0] == key:
-        ee = hit[1]
-    else:
-        pos, quat = model.ee_pose(side, np.asarray(q, dtype=float),  # type: ignore[arg-type]
-                                  travel)
-        ee = {"position_m": _floats(pos.tolist()), "quat_wxyz": _floats(quat.tolist())}
-        cache[side] = (key, ee)
+    ee = _ee_pose(rt, side, sub, model, q)
     pos_a, quat_a = _array(ee["position_m"]), _array(ee["quat_wxyz"])
     if pos_a is None or quat_a is None:
         return None
