@@ -1,4 +1,4 @@
-"""Homing an already-homed lift: ``yor lift home``'s wait (``cli.lift.home_and_wait``) and the lift
+"""Homing an already-homed lift: ``yor lift home``'s wait (``SupervisedLift.home``) and the lift
 demo's ``home`` return only once the board has taken this HOME and homed again, never on the
 telemetry from before HOME reached it (which shows homed and idle). Lock-step: the firmware core,
 the plant and the host driver on one simulated clock; every figure is the plant's true position."""
@@ -12,12 +12,11 @@ import pytest
 from hil_sim.lift_demo import home as demo_home
 from hil_sim.lift_demo import move_and_measure, supervised
 from hil_sim.lockstep import LiftLockstep
-from yor_host.cli.lift import home_and_wait
 from yor_host.config import load_config
 from yor_host.safety.session import SupervisedLift
 
 HomeFn = Callable[[SupervisedLift], object]
-HOMES: dict[str, HomeFn] = {"cli": home_and_wait, "demo": demo_home}
+HOMES: dict[str, HomeFn] = {"session": SupervisedLift.home, "demo": demo_home}
 
 
 def homed_rig() -> tuple[LiftLockstep, SupervisedLift]:

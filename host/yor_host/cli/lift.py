@@ -59,14 +59,6 @@ def status_text(o: dict[str, Any]) -> str:
             f"{o['firmware_version']} ({o['implementation']})")
 
 
-def home_and_wait(session: SupervisedLift) -> None:
-    """Send HOME through the supervisor and wait until the board has homed *this* time.
-
-    A lift homed before reports homed and idle until HOME reaches the board: see
-    ``SupervisedLift.home``, which waits for this homing."""
-    session.home()
-
-
 def cmd_lift(args: argparse.Namespace) -> int:
     from yor_host.commands import LiftCommand, Source
     from yor_host.core.clock import RealClock
@@ -104,7 +96,7 @@ def cmd_lift(args: argparse.Namespace) -> int:
         elif action == "home":
             say("homing (the lift drives down to its bottom end)")
             session.enable()
-            home_and_wait(session)
+            session.home()  # waits for this homing, also on a lift homed before
         elif action == "move":
             say(f"moving to {args.to:.3f} m")
             session.enable()

@@ -4,6 +4,7 @@ bus, and the four azimuth zeros (:mod:`yor_host.hal.swerve_calibrate`)."""
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from yor_host.cli.common import (
     EXIT_FAIL,
@@ -48,10 +49,7 @@ def cmd_swerve(args: argparse.Namespace) -> int:
                                             clear_faults=args.clear_faults)
     finally:
         bus.shutdown()
-    obj = report.to_dict()
-    obj["bus"] = url
-    emit(args, obj, "\n".join(report.lines()))
-    return EXIT_OK if report.ok else EXIT_FAIL
+    return _emit_report(args, report, url)
 
 
 def _motion(args: argparse.Namespace) -> int:
@@ -98,6 +96,12 @@ def _motion(args: argparse.Namespace) -> int:
                                   confirm=ask if args.watch else None)
     finally:
         bus.shutdown()
+    return _emit_report(args, report, url)
+
+
+def _emit_report(args: argparse.Namespace, report: Any, url: str) -> int:
+    """A verify / configure / motion report: one line per controller (``--json``: one object
+    with the bus), exit 0 only when it passed."""
     obj = report.to_dict()
     obj["bus"] = url
     emit(args, obj, "\n".join(report.lines()))
