@@ -53,6 +53,7 @@ LAYERS: dict[str, tuple[int, str]] = {
     "yor_host.api": (6, "app"),
     "yor_host.camera": (6, "app"),
     "yor_host.record": (6, "app"),
+    "yor_host.viewer": (6, "app"),  # --rerun: the runtime's state to a Rerun viewer
     "hil_sim": (7, "simulator"),
 }
 

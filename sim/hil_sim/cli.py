@@ -22,6 +22,7 @@ from typing import Any
 from yor_host.cli.common import (
     EXIT_FAIL,
     EXIT_OK,
+    CliError,
     Subparsers,
     add_common,
     emit,
@@ -110,7 +111,7 @@ def cmd_demo_tally(args: argparse.Namespace) -> int:
     from hil_sim.nav_demo import run_tally
 
     r = run_tally(load_robot(args), loops=args.loops, seed=args.seed, png=args.png,
-                  progress=progress(not args.json))
+                  progress=progress(not args.json), rrd=args.rrd)  # --rrd: yor_host.viewer
     errs = ", ".join(f"{lp.return_error_mm:.1f}" for lp in r.loops)
     text = (f"tally demo (seed {r.seed}, {len(r.loops)} loops): return error per loop [mm] "
             f"{errs}; max {r.max_return_error_mm:.1f} mm (returns within "
@@ -228,6 +229,33 @@ def cmd_demo_teleop(args: argparse.Namespace) -> int:
     return EXIT_OK if r.task_succeeded else EXIT_FAIL
 
 
+# -- yor demo recycle (begin) ------------------------------------------------------------------
+def cmd_demo_recycle(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from hil_sim.recycle_demo import recycle_lines, run_recycle, run_recycle_policy
+
+    if args.policy is None:
+        if args.out is None:
+            raise CliError("--out DIR: where the scripted expert's dataset goes (or --policy "
+                           "MODEL --trials K to run a trained policy)")
+        if args.episodes < 1:
+            raise CliError(f"--episodes {args.episodes}: at least 1")
+        r = run_recycle(args.episodes, Path(args.out), say=progress(not args.json),
+                        seed=args.seed, keep=args.keep, sensors=not args.no_sensors)
+        obj = r.to_dict()
+        emit(args, obj, "\n".join(recycle_lines(obj)))
+        return EXIT_OK if r.episodes_recorded == args.episodes else EXIT_FAIL
+    if args.trials < 1:
+        raise CliError(f"--trials {args.trials}: at least 1")
+    pr = run_recycle_policy(Path(args.policy), args.trials, say=progress(not args.json),
+                            seed=args.seed, keep=args.keep, sensors=not args.no_sensors)
+    obj = pr.to_dict()
+    emit(args, obj, "\n".join(recycle_lines(obj)))
+    return EXIT_OK if pr.trials == args.trials else EXIT_FAIL
+# -- yor demo recycle (end) --------------------------------------------------------------------
+
+
 # -- yor sim -----------------------------------------------------------------------------------
 def _sim_client_factory(args: argparse.Namespace) -> Callable[[], Any]:
     """Makes the sensor feed's RobotClient for the running `yor supervise` ([api] of the config;
@@ -274,6 +302,16 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from yor_host.runtime.robot import SWITCH_INTERVAL_S, freeze_startup_objects
 
     robot = load_robot(args)
+    # -- yor sim --rerun (begin): the ground truth to a Rerun viewer (yor_host.viewer) --
+    rr_rec: Any = None
+    rr_feed: Any = None
+    rr_truth: Any = None
+    if args.rerun is not None:  # without the extra: a one-line error naming its install command
+        from yor_host.viewer.rerun_log import announce, open_recording
+
+        rr_rec, rr_where = open_recording(args.rerun, "yor sim", long_running=True)
+        print(announce(args.rerun, rr_where), file=sys.stderr, flush=True)
+    # -- yor sim --rerun (end) --
     # -- yor sim --cameras (begin): the model before any thread runs MuJoCo (hil_sim.scene) --
     cams: Any = None
     cam_model = None
@@ -306,7 +344,25 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if args.swap_motors:  # a wiring fault for yor swerve verify --motion to find
         first, second = (m.split(":", 1) for m in args.swap_motors.split(","))
         base.swap_motors((first[0], first[1]), (second[0], second[1]))
-    arms = EmulatedArms(buses["arm_left"][0], buses["arm_right"][0])
+    # -- yor sim --scene recycle (begin): the layout built into the arms' and the camera's worlds
+    scene_extra: Any = None
+    box_qpos: Any = None
+    layout: Any = None
+    if args.scene == "recycle":
+        from hil_sim import recycle_scene as rs
+        from hil_sim.piper import ArmWorld
+
+        layout = rs.layout(args.scene_seed)
+        box_qpos = layout.box_qpos
+        arms = EmulatedArms(buses["arm_left"][0], buses["arm_right"][0],
+                            world=ArmWorld(scene_extra=lambda sp: rs.add_bin(sp, layout)))
+
+        def scene_extra(sp: Any) -> None:
+            rs.add_bin(sp, layout, collide=False)
+            rs.add_pillar(sp, layout)
+    else:
+        arms = EmulatedArms(buses["arm_left"][0], buses["arm_right"][0])
+    # -- yor sim --scene recycle (end) --
     ids = {"left": robot.arms.left_gripper_id, "right": robot.arms.right_gripper_id}
     pico = EmulatedPico(env=env)
     pico.install_firmware(firmware)
@@ -327,13 +383,23 @@ def cmd_sim(args: argparse.Namespace) -> int:
             freeze_startup_objects()
             sys.setswitchinterval(SWITCH_INTERVAL_S)
             base_runner = EmulatedBaseThread(base).start()
+            publish: Callable[[Any], None] = truth_pub.publish
+            if rr_rec is not None:  # -- yor sim --rerun: every snapshot offered, the newest logged
+                from yor_host.viewer.feed import tee, truth_feed
+
+                rr_feed, rr_truth = truth_feed(rr_rec)
+                publish = tee(truth_pub.publish, rr_truth.offer)
+            placed: dict[str, Any] = {}  # --scene recycle: the box where the layout has it
+            if box_qpos is not None:
+                placed = {"box_pos": box_qpos[:3], "box_yaw_rad": layout.box_yaw_rad}
             live = LiveWorld(base, arms, JawCoupling(arms.world, grippers, ids),
-                             PicoTruthFile(lift_truth), publish=truth_pub.publish,
-                             step_base=False)
+                             PicoTruthFile(lift_truth), publish=publish,
+                             step_base=False, **placed)
             runner = LiveWorldThread(live).start()
             if not args.no_sensors:
                 feed = SensorFeed(live, _sim_client_factory(args), seed=args.seed,
-                                  obstacles=args.obstacles).start()
+                                  obstacles="none" if layout is not None else args.obstacles,
+                                  scene_extra=scene_extra).start()
             # -- yor sim --cameras (begin): rendered on a thread of their own (hil_sim.cameras) --
             if cam_model is not None:
                 from hil_sim.cameras import SimCameras, live_world_snapshot
@@ -362,6 +428,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
             }
             if cams is not None:  # -- yor sim --cameras: camera_head ... (yor record --camera) --
                 devices.update(cams.devices())
+                if rr_truth is not None:  # -- yor sim --rerun: the rendered images too --
+                    rr_truth.add_cameras(cams.urls)
             # Where `yor supervise --sim` finds them (removed again when this simulator ends).
             endpoints_file = write_sim_endpoints(devices)
             sensors = ("off" if feed is None else
@@ -369,7 +437,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
                        "`yor supervise` (sensor source sim)")
             if args.json:
                 print(json.dumps({"devices": devices, "log": str(pico.log_path),
-                                  "endpoints_file": str(endpoints_file), "sensors": sensors}),
+                                  "endpoints_file": str(endpoints_file), "sensors": sensors,
+                                  "scene": layout.as_dict() if layout is not None else None}),
                       flush=True)
             else:
                 print(f"lift: {pico.port}  (yor lift status --port {pico.port})", flush=True)
@@ -405,7 +474,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
                           f"timeouts), {st.cpu_s:.1f} s CPU", file=sys.stderr, flush=True)
                 runner.stop()
                 base_runner.stop()
+                if rr_feed is not None:  # -- yor sim --rerun --
+                    rr_feed.stop()
+                    print(rr_feed.summary(), file=sys.stderr, flush=True)
     finally:
+        if rr_feed is not None:  # -- yor sim --rerun: stopped above unless something failed --
+            rr_feed.stop()
         truth_pub.close()
         for b in (bb for p in buses.values() for bb in p):
             b.shutdown()
@@ -516,6 +590,8 @@ def register(sub: Subparsers) -> None:
                     help="loops (default 10)")
     dt.add_argument("--seed", type=int, default=0, help="sensor noise and plant seed (default 0)")
     dt.add_argument("--png", metavar="FILE", help="save the cost map with the driven path")
+    dt.add_argument("--rrd", metavar="FILE.rrd", help="save the run as a Rerun recording: "
+                    "poses, driven and planned paths, cost map (pip install 'yor[rerun]')")
     dt.set_defaults(func=cmd_demo_tally)
 
     dv = dsub.add_parser("avoid", help="a walker crosses the planned path; replan latency, "
@@ -551,6 +627,26 @@ def register(sub: Subparsers) -> None:
     dt.add_argument("--keep", action="store_true",
                     help="keep the working directory (configuration, logs) and print its path")
     dt.set_defaults(func=cmd_demo_teleop)
+    # -- yor demo recycle (begin) --
+    dc = dsub.add_parser("recycle", help="the recycling task: a scripted expert records "
+                                         "LeRobot episodes through the runtime (--out), or a "
+                                         "trained policy runs trials (--policy)")
+    add_common(dc)
+    dc.add_argument("--episodes", type=int, default=10, metavar="N",
+                    help="episodes the scripted expert records (default 10)")
+    dc.add_argument("--out", metavar="DIR", help="the new dataset's directory")
+    dc.add_argument("--policy", metavar="MODEL", help="a model from `yor policy train`: run it "
+                    "through the remote policy path instead of the expert")
+    dc.add_argument("--trials", type=int, default=10, metavar="K",
+                    help="trials of --policy (default 10)")
+    dc.add_argument("--seed", type=int, default=0,
+                    help="layouts seed: episode i uses scene seed SEED*1000+i (default 0)")
+    dc.add_argument("--no-sensors", action="store_true",
+                    help="no simulated SLAM and depth (lighter; SLAM loss is then not checked)")
+    dc.add_argument("--keep", action="store_true",
+                    help="keep each episode's working directory (configuration, logs)")
+    dc.set_defaults(func=cmd_demo_recycle)
+    # -- yor demo recycle (end) --
 
     mp = sub.add_parser("map", help="map the simulated room and save the cost map with the "
                                     "planned tally legs (PNG)")
@@ -568,6 +664,12 @@ def register(sub: Subparsers) -> None:
                      help="do not send SLAM poses and depth clouds to `yor supervise`")
     sim.add_argument("--obstacles", choices=("tally", "none"), default="tally",
                      help="the navigation obstacles the depth camera sees (default tally)")
+    sim.add_argument("--scene", choices=("table", "recycle"), default="table",
+                     help="table: the box on the table (default); recycle: the recycling task's "
+                          "layout -- the box moved and turned on the table, a bin and a pillar "
+                          "(hil_sim.recycle_scene; replaces --obstacles)")
+    sim.add_argument("--scene-seed", type=int, default=0, metavar="N",
+                     help="the recycling layout's seed (with --scene recycle; default 0)")
     sim.add_argument("--on-blocks", action="store_true", help="the base lifted onto blocks, "
                      "wheels in the air (yor swerve verify --motion)")
     sim.add_argument("--swap-motors", metavar="MODULE:ROLE,MODULE:ROLE", type=_motor_pair,
@@ -581,6 +683,15 @@ def register(sub: Subparsers) -> None:
     sim.add_argument("--camera-rate", type=float, default=5.0, metavar="HZ",
                      help="frames per second per camera with --cameras (default 5, at most 30)")
     # -- yor sim --cameras (end) --
+    # -- yor sim --rerun (begin) --
+    from yor_host.viewer.rerun_log import RerunTarget, target_arg
+
+    sim.add_argument("--rerun", nargs="?", const=RerunTarget("serve"), type=target_arg,
+                     metavar="WHERE", help="log the ground truth (base pose and path, EE sites, "
+                     "box, lift, jaws; the cameras' images with --cameras) to Rerun: serve "
+                     "(default: a relay on 127.0.0.1), FILE.rrd, or a viewer's URL "
+                     "rerun+http://HOST:9876/relay (needs pip install 'yor[rerun]')")
+    # -- yor sim --rerun (end) --
     sim.set_defaults(func=cmd_sim)
 
     fl = sub.add_parser("faults", help="run every fault against every subsystem in simulation")

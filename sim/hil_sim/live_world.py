@@ -129,13 +129,15 @@ class LiveWorld:
 
     ``lift``: where the lift plant's travel comes from (None: the MuJoCo lift stays where it is).
     ``publish``: called with every ground-truth snapshot (in this world's thread).
-    ``box_pos``: where the box is put on the table (None: where the scene has it).
+    ``box_pos``: where the box is put on the table (None: where the scene has it), turned by
+    ``box_yaw_rad`` about the vertical.
     """
 
     def __init__(self, base: EmulatedBase, arms: EmulatedArms, jaws: JawCoupling,
                  lift: LiftSource | None = None, *,
                  publish: Callable[[Truth], None] | None = None,
                  box_pos: Sequence[float] | None = BOX_POS,
+                 box_yaw_rad: float = 0.0,
                  clock: Callable[[], float] = time.monotonic,
                  step_base: bool = True) -> None:
         self.base = base
@@ -183,7 +185,8 @@ class LiveWorld:
             if box_pos is not None:
                 b = self._box_qpos
                 d.qpos[b:b + 3] = [float(v) for v in box_pos]
-                d.qpos[b + 3:b + 7] = (1.0, 0.0, 0.0, 0.0)
+                half = 0.5 * box_yaw_rad
+                d.qpos[b + 3:b + 7] = (math.cos(half), 0.0, 0.0, math.sin(half))
                 d.qvel[self._box_dof:self._box_dof + 6] = 0.0
             self._place_base()
             mujoco.mj_forward(m, d)
@@ -373,12 +376,14 @@ class SensorStats:
 class SensorFeed:
     """The simulated SLAM and depth camera on ``world``'s truth, sent to the runtime's API by a
     client from ``connect`` (a ``RobotClient`` not yet connected; a new one per connection); see
-    the module docstring. ``obstacles``: the NavWorld's set ("tally" or "none")."""
+    the module docstring. ``obstacles``: the NavWorld's set ("tally" or "none"); ``scene_extra``
+    adds to the NavWorld's scene (the recycling task's bin and pillar)."""
 
     def __init__(self, world: LiveWorld, connect: Callable[[], Any], *, seed: int = 0,
                  obstacles: str = "tally", slam_rate_hz: float = SLAM_RATE_HZ,
                  depth_rate_hz: float = DEPTH_RATE_HZ, retry_s: float = RETRY_S,
-                 say: Callable[[str], None] | None = None) -> None:
+                 say: Callable[[str], None] | None = None,
+                 scene_extra: Callable[[mujoco.MjSpec], None] | None = None) -> None:
         from hil_sim.depth_camera import DepthCameraParams
         from hil_sim.nav_world import NavWorld
         from hil_sim.slam_sim import SimulatedSlam, SlamNoise
@@ -389,7 +394,7 @@ class SensorFeed:
         self.retry_s = retry_s
         # The navigation demos' models: their SLAM noise, their camera (96 x 54 rays) at 10 Hz.
         self.slam = SimulatedSlam(SlamNoise(rate_hz=slam_rate_hz), seed)
-        self.nav = NavWorld(seed, obstacles=obstacles)
+        self.nav = NavWorld(seed, obstacles=obstacles, scene_extra=scene_extra)
         self.camera = self.nav.camera(DepthCameraParams(rate_hz=depth_rate_hz))
         self.rng = np.random.default_rng(seed + 7)
         m = self.nav.model

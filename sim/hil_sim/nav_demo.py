@@ -118,6 +118,7 @@ class NavSim:
         self._next_nav = self.base.t
         self._cmd = ChassisSpeeds()
         self.base.sup.enable("base", self.base.t)
+        self.rrd: NavRrd | None = None  # --rrd: the run as a Rerun recording
 
     def _latency_clock(self) -> float:
         """Sim time plus the wall time spent since this cost-map update began: a replan's
@@ -163,6 +164,8 @@ class NavSim:
             self._next_cam += self._cam_period
             self._capture(t, truth)
         self._record(t, truth)
+        if self.rrd is not None:
+            self.rrd.sample(self, t, truth)
 
     def _capture(self, t: float, truth: SE2) -> None:
         w = self.world
@@ -273,6 +276,7 @@ class TallyResult:
     duration_s: float
     noise_model: dict[str, Any]
     png: str | None = None
+    rrd: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -296,17 +300,20 @@ START_BACK_M = 0.0
 
 def run_tally(cfg: RobotConfig, loops: int = 10, seed: int = 0,
               slam_noise: SlamNoise | None = None, png: str | FsPath | None = None,
-              progress: Say | None = None) -> TallyResult:
+              progress: Say | None = None, rrd: str | FsPath | None = None) -> TallyResult:
     """HOME -> P1 -> P2 -> P3 -> HOME, `loops` times, docking at HOME; the base's reference point
-    (no arm marks in this simulation) at each docking against the first."""
+    (no arm marks in this simulation) at each docking against the first. ``rrd``: also write the
+    run as a Rerun recording (:class:`NavRrd`)."""
     if loops < 1:
         raise ValueError(f"loops must be >= 1, got {loops}")
     say = progress or (lambda _s: None)
+    recording = NavRrd(rrd, "yor demo tally", say) if rrd is not None else None  # before the run
     world = NavWorld(seed)
     home = world.route["HOME"]
     start = home.compose(SE2(-START_BACK_M, 0.0, 0.0))
     noise = slam_noise if slam_noise is not None else SlamNoise()
     sim = NavSim(cfg, world, start, seed, noise)
+    sim.rrd = recording
     try:
         # No moving obstacles here: the voxel map keeps growing (at 5 Hz, gated by the pose
         # quality) as the loop shows the obstacles' far sides.
@@ -349,9 +356,13 @@ def run_tally(cfg: RobotConfig, loops: int = 10, seed: int = 0,
         if png is not None:
             marks = [Marker(v.x, v.y, k, yaw_rad=v.theta) for k, v in world.route.items()]
             out.png = str(sim.save_png(png, f"tally x{loops}, seed {seed}", marks))
+        if recording is not None:
+            out.rrd = recording.close()
         return out
     finally:
         sim.close()
+        if recording is not None:
+            recording.close()
 
 
 def _spread_mm(loops: list[TallyLoop]) -> float:
@@ -547,3 +558,56 @@ def _deferred_walker() -> Walker:
 
 __all__ = ["GRID", "GRID_SHAPE", "AvoidResult", "MapResult", "NavSim", "TallyLoop",
            "TallyResult", "run_avoid", "run_map", "run_tally"]
+
+
+# -- yor demo tally --rrd (begin): the run as a Rerun recording (yor_host.viewer) --------------
+RRD_PERIOD_S = 0.1  # a sample every 0.1 s of simulated time (10 Hz)
+
+
+class NavRrd:
+    """The lock-step run to ``path`` (.rrd) every ``RRD_PERIOD_S`` of simulated time, on the
+    ``robot_time`` timeline at the simulated time: the stack's fused pose and the odometry (the
+    robot's view, as `yor supervise --rerun` logs it), the base's true pose and driven path, the
+    cost map, the planned path and the navigation's phase. Rerun (``pip install 'yor[rerun]'``)
+    is checked when it is made: before the run."""
+
+    def __init__(self, path: str | FsPath, name: str, say: Say) -> None:
+        from yor_host.viewer.rerun_log import RerunLog, RerunTarget, open_recording
+
+        rec, self.where = open_recording(RerunTarget("save", str(path)), name)
+        self.log = RerunLog(rec)
+        self.next_t = -math.inf
+        self._closed = False
+        say(f"rerun: writing {self.where}")
+
+    def sample(self, sim: NavSim, t: float, truth: SE2) -> None:
+        if t + 1e-9 < self.next_t:
+            return
+        self.next_t = t + RRD_PERIOD_S
+        from yor_host.runtime.state import pose_dict
+        from yor_host.viewer.rerun_log import CostMapView, ViewFrame
+
+        st = sim.stack
+        status = st.navigator.status()
+        goal = status.goal
+        cmd = sim._cmd
+        state = {
+            "t_s": t,
+            "base": {"odometry": pose_dict(sim.odom.pose), "fused_pose": pose_dict(st.pose),
+                     "last_output": {"vx_mps": cmd.vx_mps, "vy_mps": cmd.vy_mps,
+                                     "omega_radps": cmd.omega_radps}},
+            "nav": {"configured": True, "mode": "navigate_to" if goal is not None else "",
+                    "phase": status.phase.value, "frame": "map",
+                    "goal": None if goal is None else {**(pose_dict(goal.pose) or {}),
+                                                       "dock": goal.dock, "name": goal.name},
+                    "stop_reason": status.stop_reason}}
+        self.log.log(ViewFrame(state, planned_path=st.navigator.waypoints, cost_map=CostMapView(
+            st.cost, GRID.origin_x_m, GRID.origin_y_m, GRID.resolution_m, st.cost_updates)))
+        self.log.log_true_base(t, truth.x, truth.y, truth.theta)
+
+    def close(self) -> str:
+        if not self._closed:
+            self._closed = True
+            self.log.close()
+        return self.where
+# -- yor demo tally --rrd (end) ----------------------------------------------------------------

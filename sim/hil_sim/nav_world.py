@@ -38,7 +38,7 @@ from __future__ import annotations
 import bisect
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Final, Literal
 
@@ -339,7 +339,8 @@ class NavWorld:
     """The scene + the navigation obstacles + an optional walker, kinematics only (no stepping)."""
 
     def __init__(self, seed: int = 0, walker: Walker | None = None,
-                 obstacles: str = "tally") -> None:
+                 obstacles: str = "tally",
+                 scene_extra: Callable[[mujoco.MjSpec], None] | None = None) -> None:
         if obstacles not in OBSTACLE_SETS:
             raise NavWorldError(f"obstacles must be one of {OBSTACLE_SETS}, got {obstacles!r}")
         self.seed = seed
@@ -350,6 +351,8 @@ class NavWorld:
         if obstacles == "tally":
             for name, kind, (x, y), half in _TALLY_OBSTACLES:
                 _add_obstacle(spec, name, kind, x, y, half)
+        if scene_extra is not None:  # e.g. the recycling task's bin and pillar
+            scene_extra(spec)
         if walker is not None:
             body = spec.worldbody.add_body(name=WALKER_BODY, mocap=True,
                                            pos=list(_WALKER_PARKED))

@@ -135,6 +135,7 @@ class RemoteDemo:
                         # The lift a centimetre above its bottom end stop: homed in a second.
                         YOR_SIM_PLANT=json.dumps({"initial_position_m": 0.01}))
         self.truth: TruthRecorder | None = None
+        self.sim_args: list[str] = []  # more `yor sim` options (hil_sim.recycle_demo: the scene)
         self.result = RemoteResult(lease_timeout_s=self.cfg.api.lease_timeout_s, order=ORDER)
         self.lift_target_m = GRASP_HEIGHT_M
         self.keeper: Any = None
@@ -148,6 +149,7 @@ class RemoteDemo:
         argv = self._yor("sim", "--json", "--seed", str(self.seed))
         if not sensors:  # no navigation: no SLAM or depth to render
             argv.append("--no-sensors")
+        argv += self.sim_args
         p = self.procs.start("sim", argv, self.env, stdout_pipe=True)
         announced = json.loads(_read_line(p, 60.0, "`yor sim` to announce its devices"))
         devices = announced.get("devices", {})

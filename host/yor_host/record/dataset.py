@@ -88,14 +88,23 @@ QUANTILES: Final[tuple[float, ...]] = (0.01, 0.10, 0.50, 0.90, 0.99)
 QUANTILE_KEYS: Final[tuple[str, ...]] = tuple(f"q{round(q * 100):02d}" for q in QUANTILES)
 
 
-def yor_features(cameras: Sequence[str] = (), size_px: int = 256) -> dict[str, dict[str, Any]]:
+ENVIRONMENT_KEY: Final[str] = "observation.environment_state"
+
+
+def yor_features(cameras: Sequence[str] = (), size_px: int = 256,
+                 environment: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
     """The robot's features: ``observation.state`` and ``action`` in the 19-D layout
-    (:mod:`yor_host.record.action`), and a video per camera ``observation.images.<name>``."""
+    (:mod:`yor_host.record.action`), a video per camera ``observation.images.<name>``, and with
+    ``environment`` (its components' names) LeRobot's ``observation.environment_state``: the
+    objects' state where something measures it (the simulator's ground truth)."""
     names = list(ACTION_NAMES)
     out: dict[str, dict[str, Any]] = {
         "observation.state": {"dtype": "float32", "shape": [len(names)], "names": names},
         "action": {"dtype": "float32", "shape": [len(names)], "names": names},
     }
+    if environment:
+        out[ENVIRONMENT_KEY] = {"dtype": "float32", "shape": [len(environment)],
+                                "names": list(environment)}
     for cam in cameras:
         out[f"observation.images.{cam}"] = {
             "dtype": "video", "shape": [size_px, size_px, 3],

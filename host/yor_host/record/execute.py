@@ -165,6 +165,11 @@ class Executor:
         self.refused += len(res.refusals)
         return res
 
+    def resend(self) -> None:
+        """Send the next action's base goal whatever it is (after the base was enabled again:
+        its move was ended with it)."""
+        self._last_base = None
+
     def hold(self) -> None:
         """The lease's stop for the commanded parts (the arms hold where they are, the base and
         the lift stop); the next base goal is sent whatever it is."""

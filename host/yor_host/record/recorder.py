@@ -92,6 +92,7 @@ class _Frame:
     state: npt.NDArray[np.float64]
     action: npt.NDArray[np.float64] | None
     images: dict[str, npt.NDArray[np.uint8]]
+    extra: dict[str, npt.NDArray[np.float64]]
 
 
 class Recorder:
@@ -103,11 +104,14 @@ class Recorder:
     counted in ``waiting_images``); given the times the images arrived (``image_times``, the
     caller's clock), a camera whose latest image is older than ``image_stale_s`` (0.5 s) after
     the first frame marks the episode (a frozen camera, not frozen frames). ``missing``:
-    :func:`~yor_host.record.action.from_state`'s (``"error"`` or ``"placeholder"``)."""
+    :func:`~yor_host.record.action.from_state`'s (``"error"`` or ``"placeholder"``).
+    ``extra``: further numeric features (name -> length, e.g.
+    ``observation.environment_state``), one vector of each given to every :meth:`step`."""
 
     def __init__(self, *, fps: int = 30, cameras: Sequence[str] = (), size_px: int = 256,
                  missing: str = "error", slam_stale_s: float = SLAM_STALE_S,
-                 image_stale_s: float = IMAGE_STALE_S) -> None:
+                 image_stale_s: float = IMAGE_STALE_S,
+                 extra: Mapping[str, int] | None = None) -> None:
         if not (isinstance(fps, int) and fps >= 1):
             raise RecordError(f"fps {fps!r}: an integer >= 1")
         self.fps = fps
@@ -117,6 +121,7 @@ class Recorder:
         self.missing = missing
         self.slam_stale_s = slam_stale_s
         self.image_stale_s = image_stale_s
+        self.extra = dict(extra or {})
         self.recording = False
         self.task = ""
         self.world = SE2()
@@ -164,10 +169,17 @@ class Recorder:
     def step(self, t: float, state: Any, action: npt.ArrayLike | None = None,
              images: Mapping[str, npt.ArrayLike] | None = None,
              slam_ok: bool | None = None,
-             image_times: Mapping[str, float] | None = None) -> bool:
+             image_times: Mapping[str, float] | None = None,
+             extra: Mapping[str, npt.ArrayLike] | None = None) -> bool:
         """One tick at time ``t``; True when a frame was taken."""
         if not self.recording:
             return False
+        ext: dict[str, npt.NDArray[np.float64]] = {}
+        for name, n in self.extra.items():
+            v = np.asarray((extra or {}).get(name, ()), dtype=np.float64)
+            if v.shape != (n,) or not np.all(np.isfinite(v)):
+                raise RecordError(f"{name}: {v.dtype}{v.shape}, expected finite ({n},)")
+            ext[name] = v
         nav = getattr(state, "nav", None)
         poses = None if nav is None else int(nav.slam_poses)
         if slam_ok is None and nav is not None:
@@ -213,7 +225,7 @@ class Recorder:
             if act.shape != (ACTION_DIM,) or not np.all(np.isfinite(act)):
                 raise RecordError(f"action: {act.dtype}{act.shape}, expected finite "
                                   f"({ACTION_DIM},)")
-        self._frames.append(_Frame(t - self._t0, vec, act, imgs))
+        self._frames.append(_Frame(t - self._t0, vec, act, imgs, ext))
         return True
 
     def stop(self) -> Episode:
@@ -236,8 +248,11 @@ class Recorder:
             np.stack([f.images[cam] for f in fr]) if fr
             else np.zeros((0, self.size_px, self.size_px, 3), np.uint8))
             for cam in self.cameras}
-        return Episode(task=self.task, frames={"observation.state": state, "action": action},
-                       videos=videos, discard_reason=self.discard_reason)
+        frames = {"observation.state": state, "action": action}
+        for name, k in self.extra.items():
+            frames[name] = np.array([f.extra[name] for f in fr], dtype=np.float32).reshape(n, k)
+        return Episode(task=self.task, frames=frames, videos=videos,
+                       discard_reason=self.discard_reason)
 
     def discard(self) -> None:
         """Drop the episode being recorded."""

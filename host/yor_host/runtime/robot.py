@@ -250,6 +250,7 @@ class RobotRuntime:
         # [nav] mapping_process: the mapping worker's link (yor_host.runtime.mapper), made by
         # start_mapper() (start()); None: no worker (threads, or not started).
         self.mapper: Any = None
+        self.last_cost_map: Any = None  # the worker's newest cost map (_take_map)
         self._cloud: tuple[npt.NDArray[Any], npt.NDArray[np.float64], float] | None = None
         self._cloud_seq = 0
         self._slam_count = 0
@@ -599,6 +600,7 @@ class RobotRuntime:
             stack.last_fused_at = upd.header.stamp_s
             if upd.occupancy is not None:
                 stack.occupancy = upd.occupancy
+            self.last_cost_map = upd.cost  # the newest cost map, for --rerun (yor_host.viewer)
             stack.navigator.on_cost_map(upd.cost, stack.pose, upd.header.stamp_s)
 
     def _step_mapping(self, _t: float) -> None:

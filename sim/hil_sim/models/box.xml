@@ -8,7 +8,9 @@
   <compiler angle="radian" autolimits="true"/>
 
   <default>
-    <geom contype="1" conaffinity="1" condim="3" friction="0.8 0.005 0.0001"/>
+    <!-- conaffinity 1 | 2: the recycling bin (hil_sim.recycle_scene, contact group 2) touches the box
+         and nothing of the robot -->
+    <geom contype="1" conaffinity="3" condim="3" friction="0.8 0.005 0.0001"/>
     <default class="scene">
       <geom type="box" rgba="0.8 0.8 0.75 1"/>
     </default>

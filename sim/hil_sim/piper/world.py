@@ -13,7 +13,7 @@ stiff position servos (``set_lift_travel``); external pushes go into ``qfrc_appl
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from os import PathLike
 from typing import Final
@@ -22,7 +22,7 @@ import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from hil_sim.scene import build_scene
+from hil_sim.scene import build_scene, compile_scene, scene_spec
 from yor_host.arm.model import ARM_DOF, ARMS, Arm
 from yor_host.core.errors import RefusedError
 
@@ -84,7 +84,8 @@ class ArmWorld:
     """YOR's MuJoCo world shared by both emulated arms; see the module docstring.
 
     ``robot_model_path``: the robot's MJCF the scene attaches (default the host's, which the host
-    side always uses), e.g. a variant without the park rests in a test.
+    side always uses), e.g. a variant without the park rests in a test. ``scene_extra``: called
+    with the scene's spec before it is compiled, to add static things (the recycling task's bin).
 
     Not thread-safe by itself: :class:`hil_sim.piper.bus.EmulatedArms` serialises access with its
     lock.
@@ -93,10 +94,16 @@ class ArmWorld:
     def __init__(self, robot_model_path: str | PathLike[str] | None = None, *,
                  timestep_s: float = DEFAULT_TIMESTEP_S,
                  lift_travel_m: float = DEFAULT_LIFT_TRAVEL_M,
-                 keyframe: str | None = "home") -> None:
+                 keyframe: str | None = "home",
+                 scene_extra: Callable[[mujoco.MjSpec], None] | None = None) -> None:
         if not (math.isfinite(timestep_s) and timestep_s > 0.0):
             raise PiperEmulatorError(f"timestep_s must be > 0, got {timestep_s!r}")
-        m = build_scene(robot_model_path)
+        if scene_extra is None:
+            m = build_scene(robot_model_path)
+        else:  # static things added to the scene (e.g. hil_sim.recycle_scene's bin)
+            spec = scene_spec(robot_model_path)
+            scene_extra(spec)
+            m = compile_scene(spec)
         m.opt.timestep = timestep_s
         self.model = m
         self.data = mujoco.MjData(m)
