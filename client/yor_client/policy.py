@@ -5,7 +5,9 @@ The robot (``yor policy run --server tcp://HOST:PORT``) connects a DEALER socket
 workstation's :class:`PolicyServer` (a ROUTER it binds) and sends an :class:`Observation`; the
 server calls the user's function ``policy(obs) -> (K, 19) array`` and answers an
 :class:`ActionChunk` with the observation's ``seq``, or a :class:`PolicyError` naming the field
-and the limit (a malformed observation, a policy that raised or returned a malformed chunk).
+and the limit (a malformed observation, a policy that raised or returned a malformed chunk; a
+policy that refuses an observation raises :class:`~yor_client.errors.MessageError`, whose field
+and limit the error carries: :mod:`yor_client.train`'s model naming what does not match it).
 
 Wire format: the network interface's (:mod:`yor_client.messages`): msgspec Structs tagged by
 ``type``, msgpack, unknown fields refused, each numpy array a raw frame of its own named in the
@@ -18,7 +20,12 @@ wrong shapes, arrays above the limits and left-over frames refused with a
   states in the 19-D layout of docs/recording.md, oldest first; the base in the run's world
   frame, the odometry pose when the run started), ``state_stamps_s`` ((C,): the robot's stamp of
   each state), ``absent`` (parts the robot does not have, filled with placeholders), ``images``
-  (camera name -> :class:`Image`; empty when no camera).
+  (camera name -> :class:`Image`; empty when no camera), ``environment`` (optional: what the
+  robot knows of its surroundings, e.g. an object's pose from a detector or, in simulation, the
+  ground truth -- (E,) at the newest state or (C, E) one row per state, 1 <= E <=
+  ``MAX_ENVIRONMENT``, finite; None when the robot has none) and ``environment_names`` (its E
+  names in order, e.g. ``box.x_m``; empty when not named: a server that knows the names it was
+  trained on refuses other names).
 - :class:`Image`: ``encoding`` ``"jpeg"`` (``data``: a JPEG file's bytes) or ``"rgb8"`` (raw
   rows of ``height`` x ``width`` x 3 bytes), ``width``, ``height`` (px).
 - :class:`ActionChunk`: ``seq`` (the observation's it answers), ``actions`` ((K, 19), 1 <= K <=
@@ -50,21 +57,37 @@ from yor_client import messages as m
 from yor_client.errors import ClientTimeout, MessageError
 
 __all__ = ["ACTION_DIM", "ANSWER_LIMITS", "DEFAULT_PORT", "MAX_CHUNK", "MAX_CONTEXT",
-           "OBSERVATION_LIMITS", "ActionChunk", "Image", "Observation", "PolicyClient",
-           "PolicyError", "PolicyServer", "decode_answer", "decode_observation", "encode"]
+           "MAX_ENVIRONMENT", "OBSERVATION_LIMITS", "STATE_NAMES", "ActionChunk", "Image",
+           "Observation", "PolicyClient", "PolicyError", "PolicyServer", "decode_answer",
+           "decode_observation", "encode"]
 
 log = logging.getLogger("yor_client.policy")
 
 ACTION_DIM: Final[int] = 19
+
+
+def _arm(side: str) -> tuple[str, ...]:
+    return (f"arm_{side}.ee_x_m", f"arm_{side}.ee_y_m", f"arm_{side}.ee_z_m",
+            f"arm_{side}.ee_rx_rad", f"arm_{side}.ee_ry_rad", f"arm_{side}.ee_rz_rad",
+            f"gripper_{side}.position_rad")
+
+
+#: The 19 components of the state and of an action, in order (docs/recording.md; the robot's
+#: ``yor_host.record.action.ACTION_NAMES``, which this package cannot import).
+STATE_NAMES: Final[tuple[str, ...]] = (*_arm("left"), *_arm("right"), "base.x_m", "base.y_m",
+                                       "base.sin_yaw", "base.cos_yaw", "lift.height_m")
 DEFAULT_PORT: Final[int] = 5770
 #: The longest chunk accepted (the paper's is 10) and the longest observation context (3).
 MAX_CHUNK: Final[int] = 64
 MAX_CONTEXT: Final[int] = 16
+#: The most environment values per state (an observation's ``environment``: (E,) or (C, E)).
+MAX_ENVIRONMENT: Final[int] = 32
 MAX_IMAGES: Final[int] = 8
 MAX_IMAGE_PX: Final[int] = 1024
 #: An observation: three 256 x 256 raw images are 590 KB; the limit leaves room for larger.
 OBSERVATION_LIMITS: Final[m.Limits] = m.Limits(max_message_bytes=16 << 20,
-                                                max_array_elements=MAX_CONTEXT * ACTION_DIM,
+                                                max_array_elements=MAX_CONTEXT * max(
+                                                    ACTION_DIM, MAX_ENVIRONMENT),
                                                 name="an observation's limits")
 ANSWER_LIMITS: Final[m.Limits] = m.Limits(max_message_bytes=1 << 20,
                                            max_array_elements=MAX_CHUNK * ACTION_DIM,
@@ -96,8 +119,9 @@ class Image(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
         return np.frombuffer(self.data, np.uint8).reshape(self.height, self.width, 3)
 
 
-class Observation(m._Msg, tag="observation"):
-    """What the robot sends each step (the module docstring)."""
+class Observation(m._Msg, tag="observation", omit_defaults=True):
+    """What the robot sends each step (the module docstring; the fields left at their defaults
+    are not sent: a server from before the environment existed reads one without it)."""
 
     SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {"state": (-1, ACTION_DIM),
                                                     "state_stamps_s": (-1,)}
@@ -110,6 +134,9 @@ class Observation(m._Msg, tag="observation"):
         default_factory=list)
     images: Annotated[dict[m.Name, Image], msgspec.Meta(max_length=MAX_IMAGES)] = msgspec.field(
         default_factory=dict)
+    environment: np.ndarray | None = None
+    environment_names: Annotated[list[m.Name], msgspec.Meta(
+        max_length=MAX_ENVIRONMENT)] = msgspec.field(default_factory=list)
 
 
 class ActionChunk(m._Msg, tag="action_chunk"):
@@ -146,6 +173,18 @@ def decode_observation(frames: Sequence[bytes],
     if obs.state_stamps_s.shape != (c,):
         raise MessageError("state_stamps_s", f"one stamp per state ({c}), got "
                                              f"{obs.state_stamps_s.shape}")
+    env = obs.environment
+    if env is not None:
+        if not (env.ndim == 1 or (env.ndim == 2 and env.shape[0] == c)):
+            raise MessageError("environment", f"shape (E,) or one row per state ({c}, E), got "
+                                              f"{env.shape}")
+        if not 1 <= env.shape[-1] <= MAX_ENVIRONMENT:
+            raise MessageError("environment", f"{env.shape[-1]} values per state, expected "
+                                              f"1..{MAX_ENVIRONMENT}")
+    if obs.environment_names and (env is None or len(obs.environment_names) != env.shape[-1]):
+        raise MessageError("environment_names", f"one name per environment value "
+                                                f"({0 if env is None else env.shape[-1]}), got "
+                                                f"{len(obs.environment_names)}")
     for name, img in obs.images.items():
         if img.encoding == "rgb8" and len(img.data) != img.width * img.height * 3:
             raise MessageError(f"images.{name}.data", f"{len(img.data)} bytes; rgb8 "
@@ -210,6 +249,8 @@ class PolicyServer:
             return PolicyError(seq=-1, field=e.field, limit=e.limit, message=str(e))
         try:
             out = self.policy(obs)
+        except MessageError as e:  # the policy refused the observation, naming the field
+            return PolicyError(seq=obs.seq, field=e.field, limit=e.limit, message=str(e))
         except Exception as e:  # the user's code: reported to the robot, the server goes on
             return PolicyError(seq=obs.seq, field="policy", limit="the policy function "
                                "returns a (K, 19) chunk", message=f"{type(e).__name__}: {e}")

@@ -141,6 +141,10 @@ class LiveWorld:
                  clock: Callable[[], float] = time.monotonic,
                  step_base: bool = True) -> None:
         self.base = base
+        # The plant's pose at the last step's end and the one this step goes to (step_base
+        # False): (t from, t to, (x, y, yaw unwrapped)).
+        self._base_from: tuple[float, float, float] | None = None
+        self._base_to: tuple[float, float, tuple[float, float, float]] | None = None
         # False: the base (its SPARKs and plant) is stepped by a thread of its own
         # (EmulatedBaseThread, ``yor sim``): its status frames then keep their real-time rates
         # even when the arms' physics falls behind; this world only reads the plant's pose.
@@ -212,17 +216,24 @@ class LiveWorld:
         docstring), in slices of at most ``SLICE_S``: a catch-up after the thread was held up
         still serves the SPARKs' frames every simulated millisecond, not once at its end."""
         t = self.time_s
+        if not self.step_base:  # the plant runs on its own thread: its pose is taken now, and
+            # a catch-up's slices get it interpolated from the last one (a stiff servo handed
+            # the whole jump in its first slice would yank the MuJoCo base, and what it holds)
+            plant = self.base.plant
+            x, y, _ = plant.pose
+            self._base_to = (t, now_s, (x, y, plant.yaw_unwrapped_rad))
         while now_s - t > SLICE_S + 1e-9:
             t += SLICE_S
             self._step(t)
         self._step(now_s)
+        self._base_from = self._base_to[2] if self._base_to is not None else None
 
     def _step(self, now_s: float) -> None:
         if self.step_base:
             self.base.step(now_s)
         arms = self.arms
         with arms.lock:
-            self._follow_base()
+            self._follow_base(now_s)
             if self.lift is not None and now_s >= self._next_lift:
                 self._next_lift = now_s + LIFT_READ_PERIOD_S
                 r = self.lift.read()
@@ -266,13 +277,18 @@ class LiveWorld:
             d.qvel[da] = qd
         self._follow_base()
 
-    def _follow_base(self) -> None:
+    def _follow_base(self, t_s: float | None = None) -> None:
         d = self.arms.world.data
         plant = self.base.plant
-        x, y, _ = plant.pose
         tw = plant.twist_world
-        for a, lead, v, qd in zip(self._base_act, self._base_lead_s,
-                                  (x, y, plant.yaw_unwrapped_rad), tw, strict=True):
+        to = self._base_to
+        if t_s is not None and to is not None and self._base_from is not None and to[1] > to[0]:
+            f = min(1.0, max(0.0, (t_s - to[0]) / (to[1] - to[0])))
+            pose = [a + f * (b - a) for a, b in zip(self._base_from, to[2], strict=True)]
+        else:
+            x, y, _ = plant.pose
+            pose = [x, y, plant.yaw_unwrapped_rad]
+        for a, lead, v, qd in zip(self._base_act, self._base_lead_s, pose, tw, strict=True):
             d.ctrl[a] = v + lead * qd
 
     def _follow_lift(self, r: LiftReading) -> None:

@@ -329,6 +329,9 @@ class RecycleResult:
 # demonstration. A demonstration is not a fault test (yor faults and the fault matrices test the
 # shipped values); the shipped file is never changed.
 RELAXED_TIMING: Final[tuple[tuple[str, str, str], ...]] = (
+    # Not timing: the grip force for this box. With the shipped 600 mA the pinched wall creeps
+    # out of the jaws over a 20 s carry (MuJoCo's soft contacts; a box fell in 3 of 7 episodes).
+    ("arms", "grip_current_ma", "1000.0"),
     ("lift", "link_timeout_ms", "300"),  # the firmware's ceiling
     ("lift", "telemetry_timeout_s", "0.5"),
     ("base", "feedback_timeout_s", "0.3"),

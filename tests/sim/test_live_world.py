@@ -9,6 +9,7 @@ Lock-step (explicit time) in the default suite; the real `yor sim` process is be
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -379,3 +380,40 @@ def test_yor_sim_publishes_the_coupled_worlds_ground_truth(tmp_path: Path) -> No
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=20)
     assert not (tmp_path / "sim.json").exists()
+
+
+def test_a_catch_up_hands_the_plants_move_to_the_mujoco_base_slice_by_slice(
+        tmp_path: Path) -> None:
+    """With the base on a thread of its own (``yor sim``), a world step that catches up after its
+    thread was held up spreads the plant's move over its 1 ms slices: a stiff servo given the
+    whole jump at once would yank the MuJoCo base and whatever the grippers hold."""
+    buses = [can.Bus(interface="virtual", channel=f"yor-live-catchup-{os.getpid()}-{k}")
+             for k in range(3)]
+    try:
+        base = EmulatedBase(buses[0], SwervePlant(seed=0))
+        arms = EmulatedArms(buses[1], buses[2])
+        dxl = EmulatedDynamixelBus(jaw_servos(arms.world, IDS), clock=lambda: 0.0)
+        live = LiveWorld(base, arms, JawCoupling(arms.world, dxl, IDS),
+                         PicoTruthFile(tmp_path / "none.json"), step_base=False,
+                         clock=lambda: 0.0)
+        act = arms.world.model.actuator("base_x").id
+        seen: list[float] = []
+        step = arms.step
+
+        def watched(now_s: float) -> None:  # the servo's target as each slice runs
+            seen.append(float(arms.world.data.ctrl[act]))
+            step(now_s)
+
+        arms.step = watched  # type: ignore[method-assign]
+        t = arms.time_s
+        live.step(t + 0.002)  # the last pose it was given: x = 0
+        base.plant.reset((0.05, 0.0, 0.0))  # the plant moved on meanwhile
+        seen.clear()
+        live.step(t + 0.022)  # held up 20 ms: 20 slices
+        assert len(seen) == 20
+        assert seen[0] == pytest.approx(0.05 / 20, abs=1e-6)  # a twentieth of the move
+        assert seen[-1] == pytest.approx(0.05, abs=1e-9)
+        assert all(b >= a for a, b in itertools.pairwise(seen))
+    finally:
+        for b in buses:
+            b.shutdown()

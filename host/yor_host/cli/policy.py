@@ -1,4 +1,15 @@
-"""``yor policy run``: the robot side of the remote policy path.
+"""``yor policy run``: the robot side of the remote policy path; ``yor policy train`` and ``yor
+policy serve``: a policy trained on a workstation's CPU and served to it.
+
+``yor policy train DIR --out MODEL [--epochs N] [--seed S] [--json]`` fits
+:mod:`yor_client.train`'s behaviour-cloning MLP to the LeRobot dataset at DIR (per epoch a line
+on stderr; the result: ``episodes``, ``frames``, ``train_loss``, ``val_loss``, ``epochs``,
+``seconds`` and the held-out errors in the robot's units). ``yor policy serve MODEL [--bind
+tcp://127.0.0.1:5770] [--for S] [--json]`` serves it as a :class:`yor_client.policy.PolicyServer`
+(loopback by default) until SIGINT/SIGTERM: a line when it listens, a summary when it stops.
+
+The loop of ``yor policy run`` is :class:`yor_host.record.policy_runner.PolicyRunner`; this
+command is its command line.
 
 ``yor policy run --server tcp://HOST:PORT [--task TEXT] [--chunk 10] [--context 3] [--rate 30]
 [--for S] [--server-timeout S] [--allow-missing] [--json]`` connects to the running runtime as
@@ -41,12 +52,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
+import signal
 import time
-from collections import deque
+from pathlib import Path
 from typing import Any
 
-from yor_host.cli.common import EXIT_FAIL, EXIT_OK, CliError, Subparsers, load_robot
+from yor_host.cli.common import EXIT_FAIL, EXIT_OK, CliError, Subparsers, emit, load_robot, progress
 from yor_host.cli.remote import _client, _connection, _remote
 
 MAX_RATE_HZ = 200.0
@@ -74,187 +85,127 @@ def _check_args(args: argparse.Namespace) -> None:
         raise CliError(f"--server-timeout {args.server_timeout}: must be in (0, 10] s")
 
 
-def percentile_ms(values: list[float], q: float) -> float | None:
-    if not values:
-        return None
-    s = sorted(values)
-    return round(1000.0 * s[min(len(s) - 1, math.ceil(q * len(s)) - 1)], 3)
-
-
 @_remote
 def cmd_policy_run(args: argparse.Namespace) -> int:
-    import numpy as np
-    from yor_client.policy import ActionChunk, Observation, PolicyClient
+    from yor_client.policy import PolicyClient
 
-    from yor_host.kinematics.se2 import SE2
     from yor_host.record import RecordError
-    from yor_host.record.action import from_state, odom_pose
-    from yor_host.record.execute import Executor, check_chunk, present_parts
+    from yor_host.record.policy_runner import NoPartsError, PolicyRunner, summary_text
 
     _check_args(args)
     cfg = load_robot(args)
-    period = 1.0 / args.rate
-    missing = "placeholder" if args.allow_missing else "error"
-    stats = {"steps": 0, "chunks": 0, "actions": 0, "chunks_refused": 0, "late_chunks": 0,
-             "refusals": 0, "server_timeouts": 0, "late_steps": 0}
-    rtts: list[float] = []
-    said: set[tuple[str, str, str]] = set()
     pc = PolicyClient(args.server)
     try:
         with _client(args) as client:
-            s = client.state(timeout_s=max(args.timeout, 2.0))
-            parts = present_parts(s)
-            if not parts:
-                raise CliError("the robot has no part a 19-D action commands")
-            world = odom_pose(s) or SE2()
+            runner = PolicyRunner(
+                client, pc, source=args.source, task=args.task, chunk=args.chunk,
+                context=args.context, rate_hz=args.rate, server_timeout_s=args.server_timeout,
+                allow_missing=args.allow_missing, grip_current_ma=cfg.arms.grip_current_ma,
+                state_timeout_s=max(args.timeout, 2.0),
+                on_event=lambda obj, text: _say(args, obj, text))
             try:
-                _, absent = from_state(s, world, missing=missing)
+                runner.setup()
+            except NoPartsError as e:
+                raise CliError(str(e)) from e
             except RecordError as e:
                 raise CliError(f"{e} (--allow-missing runs a partial robot)") from e
-            client.acquire(args.source, parts)
-            ex = Executor(client, world, grip_current_ma=cfg.arms.grip_current_ma)
-            ctx: deque[tuple[float, Any]] = deque(maxlen=args.context)
-            queue: list[Any] = []  # the actions left of the current chunk, this step first
-            last: Any = None
-            obs_seq, sent_step, sent_at = 0, 0, 0.0
-            holding, lead = False, 1
-            inbox: tuple[Any, Any, float] | None = None
-            stamp_seen = -math.inf
-            t0 = time.monotonic()
-            k = 0
-            while args.duration is None or time.monotonic() - t0 < args.duration:
-                st = client.latest
-                if st is not None and st.stamp_s > stamp_seen:  # a new measurement
-                    stamp_seen = st.stamp_s
-                    vec, _ = from_state(st, world, missing=missing)
-                    ctx.append((st.stamp_s, vec))
-                # 1. the answer to the pending observation, if it came (by now or while the
-                # last step waited for this one)
-                if inbox is None and pc.pending >= 0:
-                    inbox = _receive(pc, 0.0)
-                ans = None
-                if inbox is not None:
-                    ans, err, arrived = inbox
-                    inbox = None
-                    rtts.append(arrived - sent_at)
-                    lead = 1 + math.ceil((arrived - sent_at) / period)
-                    if err is not None:
-                        stats["chunks_refused"] += 1
-                        _say(args, {"event": "chunk_refused", "field": err.field,
-                                    "limit": err.limit, "step": k},
-                             f"step {k}: chunk refused, nothing executed: {err}")
-                if ans is not None:
-                    if not isinstance(ans, ActionChunk):
-                        stats["chunks_refused"] += 1
-                        _say(args, {"event": "chunk_refused", "field": ans.field,
-                                    "limit": ans.limit, "step": k},
-                             f"step {k}: the policy server answered an error: {ans.message}")
-                    else:
-                        try:
-                            if ans.actions.shape[0] > args.chunk:
-                                raise RecordError(f"actions: {ans.actions.shape[0]} actions, "
-                                                  f"above --chunk {args.chunk}")
-                            chunk = check_chunk(ans.actions, args.chunk)
-                        except RecordError as e:
-                            stats["chunks_refused"] += 1
-                            _say(args, {"event": "chunk_refused", "field": "actions",
-                                        "limit": str(e), "step": k},
-                                 f"step {k}: chunk refused, nothing executed: {e}")
-                        else:
-                            skip = k - sent_step - 1
-                            if skip >= len(chunk):
-                                stats["late_chunks"] += 1
-                                _say(args, {"event": "late_chunk", "step": k, "skip": skip},
-                                     f"step {k}: chunk dropped, every step of it passed")
-                            else:
-                                stats["chunks"] += 1
-                                queue = list(chunk[max(0, skip):])
-                                if holding:
-                                    holding = False
-                                    _say(args, {"event": "resumed", "step": k},
-                                         f"step {k}: the policy server answered: resumed")
-                # 2. the next observation, while the chunk still has `lead` actions to run
-                if pc.pending < 0 and len(queue) <= lead and ctx:
-                    obs_seq += 1
-                    held = [ctx[0]] * (args.context - len(ctx)) + list(ctx)  # padded at start
-                    pc.send(Observation(
-                        seq=obs_seq, stamp_s=time.monotonic(), task=args.task,
-                        state=np.array([v for _, v in held]),
-                        state_stamps_s=np.array([t for t, _ in held]), absent=absent))
-                    sent_step, sent_at = k, time.monotonic()
-                # 3. this step's action
-                if queue:
-                    last = queue.pop(0)
-                    _execute(args, ex, last, k, stats, said)
-                elif pc.pending >= 0 and time.monotonic() - sent_at > args.server_timeout:
-                    pc.abandon()
-                    if not holding:
-                        holding = True
-                        last = None
-                        stats["server_timeouts"] += 1
-                        ex.hold()
-                        _say(args, {"event": "hold", "step": k,
-                                    "waited_s": round(time.monotonic() - sent_at, 3),
-                                    "limit_s": args.server_timeout},
-                             f"step {k}: no chunk from the policy server within "
-                             f"{args.server_timeout:g} s: holding (arms hold, base and lift "
-                             f"stopped)")
-                elif last is not None and not holding:
-                    _execute(args, ex, last, k, stats, said)  # the last targets stand
-                k += 1
-                stats["steps"] = k
-                due = t0 + k * period
-                left = due - time.monotonic()
-                if left < -period:
-                    behind = int(-left // period)
-                    stats["late_steps"] += behind
-                    k += behind
-                    del queue[:behind]  # their steps passed: the chunk stays aligned in time
-                else:  # wait for the step, receiving the answer the moment it comes
-                    end = time.monotonic() + max(0.0, left)
-                    if inbox is None and pc.pending >= 0:
-                        inbox = _receive(pc, max(0.0, left))
-                    time.sleep(max(0.0, end - time.monotonic()))
+            summary = runner.run(args.duration)
     finally:
         pc.close()
-    rtt = {"p50": percentile_ms(rtts, 0.5), "p99": percentile_ms(rtts, 0.99), "n": len(rtts)}
-    summary = {"ok": True, **stats, "parts": parts, "absent": absent, "round_trip_ms": rtt}
-    text = (f"{stats['steps']} steps at {args.rate:g} Hz: {stats['chunks']} chunks, "
-            f"{stats['actions']} actions executed, {stats['chunks_refused']} chunks refused, "
-            f"{stats['refusals']} commands refused, {stats['server_timeouts']} holds; round "
-            f"trip p50 {rtt['p50']} ms, p99 {rtt['p99']} ms")
-    _say(args, summary, text)
-    return EXIT_OK if stats["actions"] > 0 else EXIT_FAIL
+    _say(args, summary, summary_text(summary, args.rate))
+    return EXIT_OK if summary["actions"] > 0 else EXIT_FAIL
 
 
-def _receive(pc: Any, timeout_s: float) -> tuple[Any, Any, float] | None:
-    """(answer, None, arrival time) or (None, the MessageError, arrival time) when the pending
-    observation's answer came within ``timeout_s``; None otherwise."""
-    from yor_client.errors import MessageError
+def cmd_policy_train(args: argparse.Namespace) -> int:
+    from yor_client.train import TrainError, TrainOptions, combine, load_demonstrations, train
+
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise CliError(f"--out {args.out}: its directory {out.parent} does not exist")
+    try:
+        opts = TrainOptions(epochs=args.epochs, seed=args.seed, context=args.context,
+                            chunk=args.chunk, hidden=tuple(args.hidden), batch=args.batch,
+                            lr=args.lr, patience=args.patience, actions=args.actions,
+                            noise=args.noise,
+                            environment=not args.no_environment)
+        opts.check()
+    except TrainError as e:
+        raise CliError(f"--{e.field.replace('_', '-')} {e.limit}") from e
+    say = progress(not args.json)
+
+    def epoch_line(row: dict[str, float]) -> None:
+        say(f"epoch {row['epoch']:.0f}: train loss {row['train_loss']:.5f}, val loss "
+            f"{row['val_loss']:.5f} (best {row['best_val_loss']:.5f}), {row['seconds']:.2f} s")
 
     try:
-        ans = pc.poll(timeout_s)
-    except MessageError as e:
-        return None, e, time.monotonic()
-    return None if ans is None else (ans, None, time.monotonic())
+        data: Any = (args.dataset[0] if len(args.dataset) == 1 else combine(
+            [load_demonstrations(d, environment=opts.environment) for d in args.dataset]))
+        policy, res = train(data, opts, progress=epoch_line)
+        policy.save(out)
+    except TrainError as e:
+        raise CliError(str(e)) from e
+    obj = {"ok": True, "out": str(out), **res.as_dict()}
+    err = res.val_errors
+    emit(args, obj, f"{out}: {res.episodes} episodes ({res.train_episodes} trained, "
+                    f"{res.val_episodes} held out), {res.frames} frames; {res.epochs} epochs "
+                    f"(best {res.best_epoch}{', stopped early' if res.stopped_early else ''}), "
+                    f"train loss {res.train_loss:.5f}, val loss {res.val_loss:.5f} (from "
+                    f"{res.initial_val_loss:.5f}); held-out error EE {err['ee_mm']} mm, base "
+                    f"{err['base_mm']} mm, yaw {err['yaw_deg']} deg, lift {err['lift_mm']} mm, "
+                    f"gripper {err['gripper_rad']} rad; {res.seconds:.1f} s")
+    return EXIT_OK
 
 
-def _execute(args: argparse.Namespace, ex: Any, action: Any, k: int, stats: dict[str, int],
-             said: set[tuple[str, str, str]]) -> None:
-    res = ex.execute(action)
-    stats["actions"] += 1
-    for r in res.refusals:
-        stats["refusals"] += 1
-        key = (r.component, r.field, r.limit)
-        if key in said:
-            continue
-        said.add(key)
-        _say(args, {"event": "refused", "step": k, **r.as_dict()},
-             f"step {k}: {r.component} refused ({r.message}); further refusals of it counted")
+def cmd_policy_serve(args: argparse.Namespace) -> int:
+    import zmq
+    from yor_client.policy import PolicyServer
+    from yor_client.train import BCPolicy, TrainError
+
+    if not args.bind.startswith("tcp://"):
+        raise CliError(f"--bind {args.bind!r}: a tcp://HOST:PORT URL")
+    if args.duration is not None and not 0.0 < args.duration <= MAX_FOR_S:
+        raise CliError(f"--for {args.duration}: must be in (0, {MAX_FOR_S:g}] s")
+    try:
+        model = BCPolicy.load(args.model)
+    except TrainError as e:
+        raise CliError(str(e)) from e
+    try:
+        server = PolicyServer(model, args.bind)
+    except zmq.ZMQError as e:
+        raise CliError(f"--bind {args.bind}: {e}") from e
+    stop = {"now": False}
+
+    def on_signal(_sig: int, _frame: Any) -> None:
+        stop["now"] = True
+
+    old = signal.signal(signal.SIGTERM, on_signal)
+    env = list(model.environment_names)
+    _say(args, {"event": "serving", "url": server.url, "model": str(args.model),
+                "context": model.context, "chunk": model.chunk, "environment": env,
+                "dataset_fingerprint": model.fingerprint},
+         f"serving {args.model} on {server.url}: {model.context} states"
+         f"{' + ' + ', '.join(env) if env else ''} -> {model.chunk} actions "
+         f"(dataset {model.fingerprint})")
+    t0 = time.monotonic()
+    try:
+        with server:
+            while not stop["now"] and (args.duration is None
+                                       or time.monotonic() - t0 < args.duration):
+                server.serve_once(0.05)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    obj = {"ok": True, "served": server.served, "errors": server.errors,
+           "last_error": server.last_error, "seconds": round(time.monotonic() - t0, 3)}
+    _say(args, obj, f"served {server.served} observations, {server.errors} refused"
+                    f"{': last ' + server.last_error if server.errors else ''}")
+    return EXIT_OK
 
 
 def register(sub: Subparsers) -> None:
-    p = sub.add_parser("policy", help="run a remote policy on the robot (19-D action chunks)")
+    p = sub.add_parser("policy", help="run a remote policy on the robot (19-D action chunks); "
+                                      "train one on a dataset and serve it")
     psub = p.add_subparsers(dest="action", required=True)
     r = psub.add_parser("run", help="send observations to a policy server, execute its chunks")
     _connection(r)
@@ -273,3 +224,37 @@ def register(sub: Subparsers) -> None:
     r.add_argument("--allow-missing", action="store_true",
                    help="run a robot without some parts (placeholders in the observation)")
     r.set_defaults(func=cmd_policy_run)
+
+    t = psub.add_parser("train", help="behaviour cloning on a LeRobot dataset (numpy, CPU)")
+    t.add_argument("dataset", metavar="DIR", nargs="+",
+                   help="the LeRobot v3.0 dataset (several: their episodes together)")
+    t.add_argument("--out", required=True, metavar="MODEL", help="the model file (.npz)")
+    t.add_argument("--epochs", type=int, default=100, help="at most this many (default 100)")
+    t.add_argument("--seed", type=int, default=0, help="the split's, the init's and the "
+                                                       "batches' seed (default 0)")
+    t.add_argument("--context", type=int, default=3, help="states in (default 3)")
+    t.add_argument("--chunk", type=int, default=10, help="actions out (default 10)")
+    t.add_argument("--hidden", type=int, nargs="+", default=[256, 256], metavar="N",
+                   help="hidden layer widths (default 256 256)")
+    t.add_argument("--batch", type=int, default=256, help="minibatch (default 256)")
+    t.add_argument("--lr", type=float, default=1e-3, help="Adam's step (default 0.001)")
+    t.add_argument("--patience", type=int, default=10,
+                   help="epochs without a better held-out loss before stopping (default 10)")
+    t.add_argument("--actions", choices=["mixed", "relative", "absolute"], default="mixed",
+                   help="the action representation (default mixed: docs/recording.md)")
+    t.add_argument("--noise", type=float, default=0.3,
+                   help="std of the noise added to the normalized inputs while training "
+                        "(default 0.3; 0: none): docs/recording.md, Training")
+    t.add_argument("--no-environment", action="store_true",
+                   help="ignore the dataset's observation.environment_state")
+    t.add_argument("--json", action="store_true", help="the result as one JSON object")
+    t.set_defaults(func=cmd_policy_train)
+
+    sv = psub.add_parser("serve", help="serve a trained model as the policy server")
+    sv.add_argument("model", metavar="MODEL", help="a model file from yor policy train")
+    sv.add_argument("--bind", default="tcp://127.0.0.1:5770",
+                    help="where to listen (default tcp://127.0.0.1:5770; port 0: any)")
+    sv.add_argument("--for", dest="duration", type=float, default=None,
+                    help="seconds to serve (default: until interrupted)")
+    sv.add_argument("--json", action="store_true", help="one JSON object per line")
+    sv.set_defaults(func=cmd_policy_serve)

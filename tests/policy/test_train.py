@@ -1,0 +1,297 @@
+"""Behaviour cloning (yor_client.train) on datasets written with the project's DatasetWriter from
+a synthetic pick-and-place expert (bc_expert): the held-out loss falls, the trained model's
+chunk reproduces the expert's environment-dependent targets, the model file round-trips and
+refuses what does not fit it, an observation that does not match the model is refused naming
+the field, and the same through `yor policy train` / `yor policy serve` over loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from yor_client import policy as p
+from yor_client.errors import MessageError
+from yor_client.train import (
+    ENVIRONMENT_KEY,
+    FORMAT,
+    BCPolicy,
+    TrainError,
+    TrainOptions,
+    load_demonstrations,
+    train,
+)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bc_expert as expert
+
+from yor_host.cli import main
+from yor_host.record import dataset as dataset_module
+from yor_host.record.action import ACTION_NAMES
+from yor_host.record.dataset import DatasetWriter, Episode, yor_features
+
+REPO = Path(__file__).resolve().parents[2]
+#: No input noise: it is for the closed loop (docs/recording.md) and costs accuracy on 19
+#: training episodes; the tests here are about the fit.
+SMALL = TrainOptions(hidden=(128, 128), epochs=100, seed=0, noise=0.0)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("bc") / "demos"
+    expert.write_dataset(root, 24, seed=7)
+    return root
+
+
+@pytest.fixture(scope="module")
+def trained(dataset: Path) -> tuple[BCPolicy, Any]:
+    return train(dataset, SMALL)
+
+
+def _fresh(n: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(5)  # not the dataset's seed: environments it never saw
+    return [expert.random_environment(rng) for _ in range(n)]
+
+
+def test_the_layouts_names_are_the_robots() -> None:
+    assert p.STATE_NAMES == ACTION_NAMES
+    assert ENVIRONMENT_KEY == dataset_module.ENVIRONMENT_KEY
+
+
+def test_training_lowers_the_held_out_loss_and_clones_the_environment_dependent_targets(
+        trained: tuple[BCPolicy, Any]) -> None:
+    policy, res = trained
+    assert (res.episodes, res.train_episodes, res.val_episodes) == (24, 19, 5)
+    assert res.frames == res.train_frames + res.val_frames > 24 * 150
+    assert res.val_loss < 0.05 * res.initial_val_loss, res
+    assert res.best_epoch >= 10 and len(res.history) == res.epochs
+    assert res.val_errors["ee_mm"] < 10.0 and res.val_errors["base_mm"] < 80.0, res.val_errors
+    # The first frame is the same state in every episode (home, at the world's origin): only
+    # the environment says where the box is, so where the model sends the base comes from it.
+    first, carry = [], []
+    for env in _fresh(8):
+        states, actions = expert.episode(env)
+        targets = expert.targets(env)
+        chunk = policy.predict(np.repeat(states[:1], 3, axis=0), env)
+        assert chunk.shape == (10, 19)
+        np.testing.assert_allclose(np.hypot(chunk[:, 16], chunk[:, 17]), 1.0, atol=1e-12)
+        first.append(np.linalg.norm(chunk[:, 14:16] - targets[0][14:16], axis=1).mean())
+        # the middle of the drive to the bin, with the box held: the bin's place
+        k = np.flatnonzero(np.all(actions == targets[4], axis=1))
+        k = int(k[len(k) // 2])
+        chunk = policy.predict(states[k - 2:k + 1], env)
+        carry.append(np.linalg.norm(chunk[:, 14:16] - targets[4][14:16], axis=1).mean())
+        assert np.all(chunk[:, [6, 13]] < 0.4)  # still gripping
+    assert np.mean(first) < 0.10 and max(first) < 0.16, first
+    assert np.mean(carry) < 0.10 and max(carry) < 0.16, carry
+
+
+def test_training_is_seeded(dataset: Path) -> None:
+    demo = load_demonstrations(dataset)
+    opts = TrainOptions(hidden=(16,), epochs=2, seed=3)
+    a, ra = train(demo, opts)
+    b, rb = train(demo, opts)
+    c, _ = train(demo, TrainOptions(hidden=(16,), epochs=2, seed=4))
+    assert ra.val_loss == rb.val_loss
+    for (wa, ba), (wb, bb) in zip(a.weights, b.weights, strict=True):
+        np.testing.assert_array_equal(wa, wb)
+        np.testing.assert_array_equal(ba, bb)
+    assert not np.array_equal(a.weights[0][0], c.weights[0][0])
+
+
+def test_the_model_file_round_trips_without_pickle(trained: tuple[BCPolicy, Any],
+                                                   tmp_path: Path) -> None:
+    policy, res = trained
+    path = policy.save(tmp_path / "model.bin")  # written where asked: no ".npz" appended
+    assert path == tmp_path / "model.bin" and sorted(os.listdir(tmp_path)) == ["model.bin"]
+    with np.load(path, allow_pickle=False) as z:
+        assert str(z["format"]) == FORMAT
+        assert tuple(z["environment_names"]) == tuple(expert.ENV_NAMES)
+        assert int(z["context"]) == 3 and int(z["chunk"]) == 10
+    back = BCPolicy.load(path)
+    assert back.fingerprint == policy.fingerprint == res.fingerprint
+    assert back.summary["val_loss"] == res.val_loss
+    env = _fresh(1)[0]
+    states = np.repeat(expert.home()[None], 3, axis=0)
+    np.testing.assert_array_equal(back.predict(states, env), policy.predict(states, env))
+
+
+def _rewrite(src: Path, dst: Path, **change: Any) -> Path:
+    with np.load(src, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    for k, v in change.items():
+        if v is None:
+            del arrays[k]
+        else:
+            arrays[k] = v
+    with dst.open("wb") as f:
+        np.savez(f, **arrays)
+    return dst
+
+
+def test_a_model_file_that_does_not_fit_is_refused_naming_the_entry(
+        trained: tuple[BCPolicy, Any], tmp_path: Path) -> None:
+    good = trained[0].save(tmp_path / "good.npz")
+    with np.load(good) as z:
+        w1, names = z["w1"], list(z["state_names"])
+    swapped = names.copy()
+    swapped[0], swapped[1] = swapped[1], swapped[0]
+    cases = {
+        "w1": {"w1": w1[:-1]},
+        "state_names": {"state_names": np.array(swapped)},
+        "y_std": {"y_std": None},
+        "input_names": {"environment_names": np.array(["box.x_m", "box.y_m"])},
+        "format": {"format": np.array("yor-bc-mlp/0")},
+        "x_mean": {"x_mean": np.full(trained[0].features.n_in, np.nan)},
+    }
+    for field, change in cases.items():
+        with pytest.raises(TrainError) as e:
+            BCPolicy.load(_rewrite(good, tmp_path / f"{field}.npz", **change))
+        assert e.value.field == field, (field, e.value)
+    # An object array (a pickle inside the npz) is never loaded.
+    pickled = _rewrite(good, tmp_path / "pickled.npz", format=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(TrainError, match="Object arrays cannot be loaded"):
+        BCPolicy.load(pickled)
+    with pytest.raises(TrainError, match="not a model file"):
+        BCPolicy.load(tmp_path / "absent.npz")
+
+
+def _obs(**kw: Any) -> p.Observation:
+    state = kw.pop("state", np.repeat(expert.home()[None], 3, axis=0))
+    return p.Observation(seq=1, stamp_s=0.0, task="t", state=state,
+                         state_stamps_s=np.arange(len(state), dtype=float), **kw)
+
+
+def test_an_observation_that_does_not_match_the_model_is_refused_naming_the_field(
+        trained: tuple[BCPolicy, Any]) -> None:
+    policy = trained[0]
+    env = _fresh(1)[0]
+    assert policy(_obs(environment=env, environment_names=expert.ENV_NAMES)).shape == (10, 19)
+    # one row per state: the newest is the model's
+    rows = np.stack([env * 0.0, env * 0.5, env])
+    np.testing.assert_array_equal(policy(_obs(environment=rows)), policy(_obs(environment=env)))
+    cases = [
+        ("state", _obs(state=np.zeros((2, 19)), environment=env)),
+        ("environment", _obs()),
+        ("environment", _obs(environment=env[:4])),
+        ("environment_names", _obs(environment=env, environment_names=[
+            "bin.x_m", "bin.y_m", "box.yaw_rad", "box.x_m", "box.y_m"])),
+    ]
+    for field, obs in cases:
+        with pytest.raises(MessageError) as e:
+            policy(obs)
+        assert e.value.field == field, (field, e.value)
+    with pytest.raises(MessageError, match=r"box\.x_m, box\.y_m, box\.yaw_rad, bin\.x_m, bin\.y_m"):
+        policy(_obs())
+
+
+def test_a_model_trained_without_the_environment_refuses_one(dataset: Path) -> None:
+    policy, _ = train(dataset, TrainOptions(hidden=(8,), epochs=1, environment=False))
+    assert policy.environment_names == () and policy.features.n_in == 3 * 19
+    assert policy(_obs()).shape == (10, 19)
+    with pytest.raises(MessageError) as e:
+        policy(_obs(environment=np.ones(5)))
+    assert e.value.field == "environment"
+
+
+def test_a_dataset_that_is_not_the_19d_layout_is_refused_naming_the_feature(
+        tmp_path: Path) -> None:
+    feats = yor_features()
+    feats["action"] = dict(feats["action"], names=["x", *ACTION_NAMES[1:]])
+    w = DatasetWriter(tmp_path / "d", feats, static=None)
+    z = np.zeros((5, 19), np.float32)
+    z[:, 17] = 1.0
+    w.add_episode(Episode("t", {"observation.state": z, "action": z}))
+    w.finalize()
+    with pytest.raises(TrainError) as e:
+        load_demonstrations(tmp_path / "d")
+    assert e.value.field == "action" and "'x'" in e.value.limit
+    with pytest.raises(TrainError) as e:
+        train(tmp_path / "d")  # (and one episode: no held-out split)
+    with pytest.raises(TrainError, match="not a LeRobot dataset"):
+        load_demonstrations(tmp_path)
+
+
+def test_a_single_episode_is_refused(tmp_path: Path) -> None:
+    expert.write_dataset(tmp_path / "one", 1, seed=1)
+    demo = load_demonstrations(tmp_path / "one")
+    assert demo.environment_names == tuple(expert.ENV_NAMES)
+    with pytest.raises(TrainError) as e:
+        train(demo)
+    assert e.value.field == "episodes"
+
+
+def test_policy_train_and_serve_answer_a_chunk_over_loopback(
+        dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    model = tmp_path / "m.npz"
+    rc = main(["policy", "train", str(dataset), "--out", str(model), "--epochs", "3",
+               "--hidden", "32", "--seed", "1", "--json"])
+    out = capsys.readouterr()
+    assert rc == 0, out
+    res = json.loads(out.out)
+    assert res["ok"] and res["episodes"] == 24 and res["epochs"] == 3 and res["out"] == str(model)
+    assert res["val_loss"] < res["initial_val_loss"] and res["seconds"] > 0
+    assert main(["policy", "train", str(dataset), "--out", str(model), "--epochs", "0"]) == 1
+    assert "--epochs 0: must be in 1..100000" in capsys.readouterr().err
+    assert main(["policy", "serve", str(tmp_path / "none.npz"), "--for", "1"]) == 1
+    assert "none.npz: not a model file" in capsys.readouterr().err
+    assert main(["policy", "serve", str(model), "--bind", "http://x"]) == 1
+    assert "--bind 'http://x': a tcp://HOST:PORT URL" in capsys.readouterr().err
+    local = BCPolicy.load(model)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "yor_host.cli", "policy", "serve", str(model), "--bind",
+         "tcp://127.0.0.1:0", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, cwd=REPO)
+    try:
+        assert proc.stdout is not None
+        first = json.loads(proc.stdout.readline())
+        assert first["event"] == "serving" and first["environment"] == expert.ENV_NAMES
+        assert first["url"].startswith("tcp://127.0.0.1:") and first["chunk"] == 10
+        pc = p.PolicyClient(first["url"])
+        try:
+            env = _fresh(1)[0]
+            pc.send(_obs(environment=env, environment_names=expert.ENV_NAMES))
+            ans = pc.poll(30.0)
+            assert isinstance(ans, p.ActionChunk), ans
+            assert ans.seq == 1 and ans.actions.shape == (10, 19)
+            np.testing.assert_allclose(ans.actions, local.predict(_obs().state, env))
+            bad = _obs()
+            bad.seq = 2
+            pc.send(bad)  # no environment: the model's refusal, the field named
+            err = pc.poll(30.0)
+            assert isinstance(err, p.PolicyError) and err.field == "environment", err
+            assert err.seq == 2 and "bin.y_m" in err.limit
+        finally:
+            pc.close()
+        proc.send_signal(signal.SIGINT)
+        rest, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, stderr
+    summary = json.loads(rest.splitlines()[-1])
+    assert summary["ok"] and summary["served"] == 1 and summary["errors"] == 1
+
+
+def test_several_datasets_train_as_one_and_a_different_environment_is_refused(
+        tmp_path: Path, dataset: Path) -> None:
+    from yor_client.train import combine
+
+    expert.write_dataset(tmp_path / "more", 3, seed=11)
+    one = load_demonstrations(dataset)
+    more = load_demonstrations(tmp_path / "more")
+    both = combine([one, more])
+    assert len(both.states) == len(one.states) + 3
+    assert both.frames == one.frames + more.frames
+    assert np.array_equal(both.states[-1], more.states[-1])
+    assert both.fingerprint not in (one.fingerprint, more.fingerprint)
+    bare = load_demonstrations(tmp_path / "more", environment=False)
+    with pytest.raises(TrainError, match="more: environment"):
+        combine([one, bare])
