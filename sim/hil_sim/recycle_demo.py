@@ -44,6 +44,7 @@ import math
 import os
 import shutil
 import tempfile
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -578,6 +579,7 @@ class TrialOutcome:
     box_max_raise_m: float = 0.0
     min_pillar_clearance_m: float = math.nan
     summary: dict[str, Any] = field(default_factory=dict)
+    recoveries: list[str] = field(default_factory=list)  # the operator's resets meanwhile
 
 
 @dataclass
@@ -629,6 +631,45 @@ class _TrialJudge:
                 self.outcome = "dropped_outside"
                 return True
         return False
+
+
+class _Operator:
+    """The operator beside the robot during a trial: a subsystem that latched a fault (a device
+    dropout on this loaded machine) is reset and enabled again, as in the expert's episodes
+    (a policy source may not: resets are the operator's). Its own connection and thread."""
+
+    def __init__(self, ep: RecycleEpisode, robot_client: Any) -> None:
+        self.ep = ep
+        self.client = robot_client("127.0.0.1", ports=ep.ports, timeout_s=2.0)
+        self.recoveries: list[str] = []
+        self._stop = threading.Event()
+        self._t0 = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="trial-operator", daemon=True)
+
+    def __enter__(self) -> _Operator:
+        self.client.connect()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(10.0)
+        self.client.close()
+
+    def _run(self) -> None:
+        c = self.client
+        while not self._stop.wait(0.2):
+            st = c.latest
+            if st is None:
+                continue
+            down = [n for n in SUPERVISED if n in st.subsystems
+                    and st.subsystems[n].state != "enabled"]
+            if not down:
+                continue
+            self.recoveries.append(f"{time.monotonic() - self._t0:.1f} s: " + ", ".join(
+                f"{n} ({st.subsystems[n].latched or st.subsystems[n].state})" for n in down))
+            with contextlib.suppress(Exception):
+                self.ep.enable_all(c)
 
 
 def run_recycle_policy(model: Path, trials: int, say: Callable[[str], None] = lambda s: None,
@@ -708,7 +749,9 @@ def _trial(i: int, scene_seed: int, url: str, say: Callable[[str], None], keep: 
             c.release()  # the policy source takes its own lease
             judge = _TrialJudge(ep, float(tr0.box_pos_m[2]))
             pc = policy_client(url)
+            operator = _Operator(ep, robot_client)
             try:
+                operator.__enter__()
                 runner = runner_cls(c, pc, task=TASK, grip_current_ma=ep.cfg.arms.grip_current_ma,
                                     environment=lambda: env,
                                     environment_names=list(ENVIRONMENT_NAMES),
@@ -716,6 +759,8 @@ def _trial(i: int, scene_seed: int, url: str, say: Callable[[str], None], keep: 
                 t0 = time.monotonic()
                 o.summary = runner.run(TRIAL_TIMEOUT_S, stop=judge)
             finally:
+                operator.__exit__()
+                o.recoveries = operator.recoveries
                 pc.close()
             o.seconds = time.monotonic() - t0
             tr = judge.last
