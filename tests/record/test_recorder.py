@@ -186,3 +186,25 @@ def test_a_frozen_camera_marks_the_episode() -> None:
     assert r.discard_reason == "camera head: no new image for 0.53 s (limit 0.5 s) at 1.03 s"
     assert r.frames == 31  # frames up to 0.5 s past the last image
     assert r.stop().discard_reason == r.discard_reason
+
+
+def test_the_environment_state_is_recorded_per_frame_and_a_missing_one_is_refused(
+        tmp_path: Path) -> None:
+    key = "observation.environment_state"
+    rec = Recorder(extra={key: 2})
+    rec.start(0.0, "recycle")
+    for k in range(3):
+        rec.step(k / 30, state(k / 30), extra={key: [0.1 * k, -1.0]})
+    with pytest.raises(RecordError, match=r"environment_state: .*expected finite \(2,\)"):
+        rec.step(3 / 30, state(3 / 30))
+    with pytest.raises(RecordError, match="environment_state"):
+        rec.step(3 / 30, state(3 / 30), extra={key: [math.nan, 0.0]})
+    ep = rec.stop()
+    assert ep.frames[key].shape == (3, 2)
+    assert ep.frames[key][:, 0] == pytest.approx([0.0, 0.1, 0.2])
+    w = DatasetWriter(tmp_path / "ds", yor_features(environment=("a.x_m", "a.y_m")), static=None)
+    assert w.add_episode(ep).saved
+    w.finalize()
+    d = read_dataset(tmp_path / "ds")
+    assert d.info["features"][key]["names"] == ["a.x_m", "a.y_m"]
+    assert d.column(key, 0)[:, 1] == pytest.approx([-1.0, -1.0, -1.0])
