@@ -36,6 +36,7 @@ signed distance between them (negative: penetration depth).
 from __future__ import annotations
 
 import bisect
+import functools
 import itertools
 import math
 from collections.abc import Callable, Sequence
@@ -487,6 +488,17 @@ class NavWorld:
             else:
                 raise NavWorldError(f"scene geom {name!r}: no 2D footprint for its type")
         return shapes
+
+
+@functools.cache
+def chassis_half_extents_m() -> tuple[float, float]:
+    """The chassis' half length and half width (m), from the robot's MJCF (the one definition
+    :class:`NavWorld` reads too)."""
+    from yor_host.arm.model import default_model_path
+
+    m = mujoco.MjModel.from_xml_path(str(default_model_path()))
+    size = m.geom(CHASSIS_GEOM).size
+    return float(size[0]), float(size[1])
 
 
 def _add_obstacle(spec: mujoco.MjSpec, name: str, kind: str, x: float, y: float,

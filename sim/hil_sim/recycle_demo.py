@@ -51,6 +51,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
+import mujoco
 import numpy as np
 import numpy.typing as npt
 
@@ -89,10 +90,17 @@ DROP_SETTLE_S: Final[float] = 2.0
 
 
 def _qmul(a: FloatArray, b: FloatArray) -> FloatArray:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    return out
+
+
+def _not_enabled(st: Any) -> str:
+    """The supervised subsystems not ENABLED in a state, each with its latched fault (or its
+    state), as one line; "" when all are."""
+    return ", ".join(f"{n} ({st.subsystems[n].latched or st.subsystems[n].state})"
+                     for n in SUPERVISED if n in st.subsystems
+                     and st.subsystems[n].state != "enabled")
 
 
 def _qz(yaw: float) -> FloatArray:
@@ -431,12 +439,9 @@ class RecycleEpisode(RemoteDemo):
                 st = c.latest
                 if st is None:
                     raise RemoteDemoError("no state from the runtime")
-                down = [n for n in SUPERVISED if n in st.subsystems
-                        and st.subsystems[n].state != "enabled"]
+                down = _not_enabled(st)
                 if down:  # a dropout on a loaded machine: the operator resets and enables
-                    out.recoveries.append(f"{now - t0:.1f} s: " + ", ".join(
-                        f"{n} ({st.subsystems[n].latched or st.subsystems[n].state})"
-                        for n in down))
+                    out.recoveries.append(f"{now - t0:.1f} s: {down}")
                     self.say(f"episode {index}: {out.recoveries[-1]}: enabling again")
                     self.enable_all(c)
                     ex.resend()
@@ -498,10 +503,10 @@ class RecycleEpisode(RemoteDemo):
 
     def _pillar_clearance(self, tr: Any) -> float:
         """The base footprint's distance to the pillar on ground truth (m)."""
-        from hil_sim.nav_world import Box2D, Circle2D, footprint_distance
+        from hil_sim.nav_world import Box2D, Circle2D, chassis_half_extents_m, footprint_distance
 
         x, y, yaw = tr.base_pose
-        robot = Box2D("robot", x, y, yaw, 0.1725, 0.215)
+        robot = Box2D("robot", x, y, yaw, *chassis_half_extents_m())
         pil = Circle2D("pillar", self.layout.pillar_x_m, self.layout.pillar_y_m,
                        rs.PILLAR_RADIUS_M)
         return float(footprint_distance(robot, pil))
@@ -662,12 +667,10 @@ class _Operator:
             st = c.latest
             if st is None:
                 continue
-            down = [n for n in SUPERVISED if n in st.subsystems
-                    and st.subsystems[n].state != "enabled"]
+            down = _not_enabled(st)
             if not down:
                 continue
-            self.recoveries.append(f"{time.monotonic() - self._t0:.1f} s: " + ", ".join(
-                f"{n} ({st.subsystems[n].latched or st.subsystems[n].state})" for n in down))
+            self.recoveries.append(f"{time.monotonic() - self._t0:.1f} s: {down}")
             with contextlib.suppress(Exception):
                 self.ep.enable_all(c)
 

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from hil_sim import recycle_scene as rs
+from hil_sim.nav_world import chassis_half_extents_m
 from hil_sim.piper import ArmWorld
 from hil_sim.recycle_demo import DETOUR_M, environment_state, route
 from yor_host.kinematics.se2 import SE2
 
-ROBOT_HALF_WIDTH_M = 0.215  # models/yor.xml's chassis (hil_sim.nav_world reads the same)
+ROBOT_HALF_WIDTH_M = chassis_half_extents_m()[1]  # the robot MJCF's chassis
 
 
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
