@@ -5,6 +5,7 @@ server never sends."""
 from __future__ import annotations
 
 import re
+import select
 import socket
 import threading
 import time
@@ -301,8 +302,8 @@ class RawServer:
         self.conn = conn
         self._ready.set()
 
-    def client(self) -> SocketcandBus:
-        bus = SocketcandBus("raw", "127.0.0.1", self.port)
+    def client(self, **kwargs: object) -> SocketcandBus:
+        bus = SocketcandBus("raw", "127.0.0.1", self.port, **kwargs)  # type: ignore[arg-type]
         assert self._ready.wait(5.0)
         return bus
 
@@ -405,6 +406,56 @@ def test_frames_before_close_are_handed_out_then_the_error(raw: RawServer) -> No
         assert [m.arbitration_id for m in recv_n(bus, 2)] == [1, 2]
         with pytest.raises(can.CanOperationError, match=rf"127\.0\.0\.1:{raw.port}.*'raw'"):
             bus.recv(timeout=2.0)
+    finally:
+        bus.shutdown()
+
+
+def test_recv_batch_hands_over_every_waiting_frame_in_order_up_to_its_bound(
+        raw: RawServer) -> None:
+    """A driver's drain takes what the socket holds in one call: every frame, in order, none
+    lost or repeated across calls, at most ``max_frames`` a call; nothing waiting is []."""
+    bus = raw.client()
+    try:
+        assert [m.arbitration_id for m in bus.recv_batch(8)] == [0x123]  # the greeting's
+        assert bus.recv_batch(8) == []
+        raw.write(b"".join(b"< frame %03X 1.0 %02X >" % (n, n) for n in range(1, 41)))
+        got: list[can.Message] = []
+        assert wait_for(lambda: got.extend(bus.recv_batch(16)) or len(got) >= 40)
+        assert [m.arbitration_id for m in got] == list(range(1, 41))
+        assert [bytes(m.data) for m in got] == [bytes([n]) for n in range(1, 41)]
+        raw.write(b"".join(b"< frame %03X 1.0 >" % n for n in range(50, 60)))
+        # One write of 10 short lines: one segment on loopback, all there once readable.
+        assert select.select([bus._sock], [], [], 5.0)[0]
+        first = bus.recv_batch(3)
+        assert len(first) == 3  # the bound, with more waiting
+        rest = bus.recv_batch(100) + bus.recv_batch(100)
+        assert [m.arbitration_id for m in first + rest] == list(range(50, 60))
+    finally:
+        bus.shutdown()
+
+
+def test_recv_batch_hands_out_the_frames_before_a_close_then_the_error(
+        raw: RawServer) -> None:
+    bus = raw.client(recv_chunk=20)  # one line per read: the close is met in the same call
+    try:
+        assert bus.recv(timeout=1.0) is not None
+        raw.write(b"< frame 001 1.0 01 >< frame 002 1.0 02 >")
+        assert raw.conn is not None
+        raw.conn.close()
+        raw.conn = None
+        got: list[can.Message] = []
+        err: list[Exception] = []
+
+        def take() -> bool:
+            try:
+                got.extend(bus.recv_batch(8))
+            except can.CanOperationError as e:
+                err.append(e)
+            return bool(err)
+
+        assert wait_for(take)
+        assert [m.arbitration_id for m in got] == [1, 2]
+        assert re.search(rf"127\.0\.0\.1:{raw.port}.*'raw'", str(err[0]))
     finally:
         bus.shutdown()
 

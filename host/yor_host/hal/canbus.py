@@ -207,22 +207,38 @@ def drain(bus: can.BusABC, handle: Callable[[can.Message], object], max_frames: 
     """Hand every frame already waiting on ``bus`` to ``handle``, never blocking; returns how
     many were read (added to ``stats.rx_frames``).
 
+    A bus with ``recv_batch(max_frames)`` (the socketcand client, the runtime's reconnecting
+    bus) hands over what it holds in one call per batch rather than one ``recv`` per frame.
     At most ``max_frames`` per call, so a flooded bus cannot starve a control loop. A receive
     error ends the call: counted in ``stats.rx_errors``, its text (after ``who``) in
     ``stats.last_error``.
     """
     count = 0
     error = ""
-    while count < max_frames:
-        try:
-            msg = bus.recv(timeout=0.0)
-        except (can.CanError, OSError, ValueError) as exc:
-            error = str(exc)
-            break
-        if msg is None:
-            break
-        count += 1
-        handle(msg)
+    batch = getattr(bus, "recv_batch", None)
+    if batch is not None:  # the socketcand client and the runtime's bus: one call per drain
+        while count < max_frames:
+            try:
+                msgs = batch(max_frames - count)
+            except (can.CanError, OSError, ValueError) as exc:
+                error = str(exc)
+                break
+            if not msgs:
+                break
+            count += len(msgs)
+            for msg in msgs:
+                handle(msg)
+    else:
+        while count < max_frames:
+            try:
+                msg = bus.recv(timeout=0.0)
+            except (can.CanError, OSError, ValueError) as exc:
+                error = str(exc)
+                break
+            if msg is None:
+                break
+            count += 1
+            handle(msg)
     stats.rx_frames += count
     if error:
         stats.rx_errors += 1

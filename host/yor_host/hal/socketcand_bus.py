@@ -431,6 +431,57 @@ class SocketcandBus(can.BusABC):
                     return rx.popleft()
                 # part of a line only: the rest may be there already
 
+    def recv_batch(self, max_frames: int) -> list[can.Message]:
+        """Every frame already waiting, at most ``max_frames``, never blocking: those parsed
+        earlier first, then what the socket holds now (read until it has nothing more), so a
+        driver draining its bus each period pays one call rather than one ``recv`` per frame.
+        ``can.CanOperationError`` when the connection is gone (as :meth:`recv`). With filters
+        set, :meth:`recv`'s own path frame by frame (python-can applies them)."""
+        if self._filters is not None:
+            out: list[can.Message] = []
+            while len(out) < max_frames:
+                msg = self.recv(0.0)
+                if msg is None:
+                    break
+                out.append(msg)
+            return out
+        rx = self._rx
+        with self._rx_lock:
+            if len(rx) < max_frames and not self._lost:
+                if self._tx_pending and self._tx_lock.acquire(blocking=False):
+                    try:  # a line a send left half written (never waits for a sender)
+                        self._flush_pending(0.0)
+                    finally:
+                        self._tx_lock.release()
+                sock, chunk, feed = self._sock, self._recv_chunk, self._parser.feed
+                while len(rx) < max_frames:
+                    try:
+                        data = sock.recv(chunk)
+                    except BlockingIOError:
+                        break
+                    except OSError as exc:
+                        err = self._fail(f"receive failed: {exc}", exc)
+                        if rx:
+                            break  # the frames read before it first; the error next call
+                        raise err from exc
+                    if not data:
+                        err = self._fail("closed the connection")
+                        if rx:
+                            break
+                        raise err
+                    feed(data, rx)
+                    if len(data) < chunk:
+                        break  # the socket is empty (the next read would only say so)
+            if not rx:
+                if self._lost:
+                    raise can.CanOperationError(self._lost)
+                return []
+            if len(rx) <= max_frames:
+                out = list(rx)
+                rx.clear()
+                return out
+            return [rx.popleft() for _ in range(max_frames)]
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         return self._read(timeout), False
 

@@ -136,6 +136,42 @@ class ReconnectingBus(can.BusABC):
             self._last_rx = now
         return msg, False
 
+    def recv_batch(self, max_frames: int) -> list[can.Message]:
+        """Every frame waiting, at most ``max_frames``, never blocking (the inner bus's
+        ``recv_batch`` when it has one, else its ``recv`` frame by frame); a receive error
+        drops the connection (as :meth:`recv`) and returns what was read before it."""
+        if self._filters is not None:
+            out: list[can.Message] = []
+            while len(out) < max_frames:
+                msg = self.recv(0.0)
+                if msg is None:
+                    break
+                out.append(msg)
+            return out
+        inner = self._inner
+        if inner is None:
+            return []
+        now = self._clock()
+        if now - self._last_read > self.silence_s:
+            self._last_rx = now  # the reader is back after a pause: a new silence window
+        self._last_read = now
+        batch = getattr(inner, "recv_batch", None)
+        got: list[can.Message] = []
+        try:
+            if batch is not None:
+                got = batch(max_frames)
+            else:
+                while len(got) < max_frames:
+                    msg = inner.recv(0.0)
+                    if msg is None:
+                        break
+                    got.append(msg)
+        except (can.CanError, OSError, ValueError) as e:
+            self._drop(f"receive failed: {e}")
+        if got:
+            self._last_rx = now
+        return got
+
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """The next frame waiting, never blocking (as ``can.BusABC.recv`` with a zero timeout,
         which it uses when filters are set): a driver drains its bus every period, and the
@@ -153,6 +189,34 @@ class ReconnectingBus(can.BusABC):
         except (can.CanError, OSError, ValueError) as e:
             self._drop(f"send failed: {e}")
             raise can.CanError(f"CAN bus {self.url}: send failed: {e}") from e
+
+    def send_many(self, msgs: list[can.Message], timeout: float | None = None) -> list[str]:
+        """Send ``msgs`` in order, in one write when the inner bus can (the socketcand
+        client's ``send_many``), else frame by frame; per frame "" if it went or why not (as
+        ``hal.canbus.send_all_counted`` expects). A frame not sent drops the connection, as
+        :meth:`send` does."""
+        inner = self._inner
+        if inner is None:
+            return [f"CAN bus {self.url} not connected ({self.last_error})"] * len(msgs)
+        many = getattr(inner, "send_many", None)
+        if many is not None:
+            try:
+                reasons: list[str] = many(msgs, timeout=timeout)
+            except (can.CanError, OSError, ValueError) as e:
+                reasons = [str(e)] * len(msgs)
+            why = next((r for r in reasons if r), "")
+            if why:  # as a failed send: the connection is reopened
+                self._drop(f"send failed: {why}")
+            return reasons
+        out = []
+        for msg in msgs:
+            try:
+                self.send(msg, timeout)
+            except can.CanError as e:
+                out.append(str(e))
+            else:
+                out.append("")
+        return out
 
     def shutdown(self) -> None:
         self._stop.set()
