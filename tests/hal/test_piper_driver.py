@@ -254,6 +254,54 @@ def test_an_unchanged_mit_command_is_repeated_only_at_the_refresh_period() -> No
         r.close()
 
 
+def _data(msgs: list[can.Message]) -> list[tuple[int, bytes]]:
+    return [(m.arbitration_id, bytes(m.data)) for m in msgs]
+
+
+def test_one_command_object_sent_every_period_goes_out_as_its_values_do() -> None:
+    """A held arm's stop hands the driver one command object every period: read-only, it is
+    sent as the same frames (refresh period honoured, clamps reported every time); a
+    writeable one changed in place, or other values sent in between, go out as they are."""
+    import numpy as np
+
+    def frozen(*cols: list[float]) -> pf.MitCommand:
+        arrs = [np.array(c, dtype=np.float64) for c in cols]
+        for a in arrs:
+            a.flags.writeable = False
+        return pf.MitCommand(*arrs)
+
+    r = Rig()
+    try:
+        r.drv = PiperDriver(r.host_bus, "left", LIMITS, mit_refresh_s=0.1)
+        big = (HOLD[0], HOLD[1], HOLD[2], HOLD[3], [0.0, 9.0, 1.0, 0.0, 0.0, 0.0])  # clamped
+        cmd = frozen(*big)
+        first_clamps = r.drv.send_mit_command(1.0, cmd)
+        first = _data(r.sent())
+        assert len(first) == 6 and [c.field for c in first_clamps] == ["tau"]
+        for k in range(1, 5):
+            assert r.drv.send_mit_command(1.0 + 0.005 * k, cmd) == first_clamps
+        assert r.sent() == []  # within the refresh: the arm executes these already
+        r.drv.send_mit_command(1.1, cmd)
+        assert _data(r.sent()) == first  # the refresh, byte for byte
+        r.drv.send_mit(1.105, *HOLD)  # other values in between
+        assert len(r.sent()) == 6
+        r.drv.send_mit_command(1.11, cmd)  # the object again: its own values go out
+        assert _data(r.sent()) == first
+        loose = pf.MitCommand(*[np.array(c, dtype=np.float64) for c in HOLD])
+        r.drv.send_mit_command(1.115, loose)
+        before = _data(r.sent())
+        loose.tau_ff[1] = 3.0  # writeable: changed in place
+        r.drv.send_mit_command(1.12, loose)
+        after = _data(r.sent())
+        assert len(after) == 6 and after != before
+        assert after == _data([pf.to_message(a, d) for a, d in zip(
+            pf.ID_MIT_CTRL, pf.encode_mit_arm(*[list(c) for c in (
+                loose.q_ref, loose.qd_ref, loose.kp, loose.kd, loose.tau_ff)])[0],
+            strict=True)])
+    finally:
+        r.close()
+
+
 def test_a_failed_mit_send_is_sent_again_next_period() -> None:
     d = PiperDriver(_FailingBus(), "left", LIMITS, mit_refresh_s=0.1)
     d.send_mit(0.0, *HOLD)

@@ -242,6 +242,7 @@ class PiperDriver:
         # and encoding is a function of the values alone.
         self._mit_memo: tuple[tuple[list[float], ...], Sequence[bytes], tuple[Change, ...]] | None
         self._mit_memo = None
+        self._mit_cmd: pf.MitCommand | None = None  # the command object _mit_memo encodes
         self._mit_last_s = -math.inf
 
     # -- receiving ----------------------------------------------------------------------------
@@ -348,6 +349,7 @@ class PiperDriver:
         for fname, col in zip(FIELDS, cols, strict=True):
             if len(col) != N:
                 raise PiperError(f"PiPER {self.name}: {fname} has {len(col)} values, need {N}")
+        self._mit_cmd = None  # these values, not a command object's
         key = (list(q_ref), list(qd_ref), list(kp), list(kd), list(tau_ff))
         memo = self._mit_memo
         if memo is not None and memo[0] == key:  # the same values as the last call: the same
@@ -360,12 +362,18 @@ class PiperDriver:
                 raise PiperError(f"PiPER {self.name}: joint {exc.joint} {arg} = {exc.value!r} "
                                  "refused (not a finite number); no MIT frame sent") from exc
             self._mit_memo = (key, data, tuple(clamps))
+        self._send_mit_frames(now, data, clamps)
+        return clamps
+
+    def _send_mit_frames(self, now: float, data: Sequence[bytes], clamps: list[Change]) -> None:
+        """The six encoded MIT frames out (each even after a failed one), unless they are
+        the ones the arm already executes and the refresh period has not passed."""
         self.last_command_s["mit"] = now
         self.last_clamps = clamps
         frames = tuple(data)
         if frames == self._mit_last and now - self._mit_last_s < self.mit_refresh_s:
             self.stats.mit_repeats_skipped += 1  # the arm executes exactly these already
-            return clamps
+            return
         bus_send, timeout, message = self.bus.send, self.tx_timeout_s, can.Message
         stats = self.stats
         failed = False
@@ -380,13 +388,24 @@ class PiperDriver:
             else:
                 stats.tx_frames += 1
         self._mit_last, self._mit_last_s = (None, -math.inf) if failed else (frames, now)
-        return clamps
 
     def send_mit_command(self, now: float, cmd: pf.MitCommand) -> list[Change]:
         """One arm's :class:`~yor_host.hal.piper_frames.MitCommand`: six MIT frames, exactly as
         :meth:`send_mit` with its five fields."""
-        return self.send_mit(now, cmd.q_ref.tolist(), cmd.qd_ref.tolist(), cmd.kp.tolist(),
-                             cmd.kd.tolist(), cmd.tau_ff.tolist())
+        memo = self._mit_memo
+        if cmd is self._mit_cmd and memo is not None:
+            # The very command last encoded, its arrays read-only (checked when it was
+            # taken): the same values, so the same frames and clamps (a held arm's stop sends
+            # one command object every period).
+            clamps = list(memo[2])
+            self._send_mit_frames(now, memo[1], clamps)
+            return clamps
+        clamps = self.send_mit(now, cmd.q_ref.tolist(), cmd.qd_ref.tolist(), cmd.kp.tolist(),
+                               cmd.kd.tolist(), cmd.tau_ff.tolist())
+        if not any(a.flags.writeable for a in (cmd.q_ref, cmd.qd_ref, cmd.kp, cmd.kd,
+                                                cmd.tau_ff)):
+            self._mit_cmd = cmd  # its values cannot change: the next call may reuse them
+        return clamps
 
     def send_joint_targets(self, now: float, q: Sequence[float]) -> list[Change]:
         """Joint-mode targets [rad] (0x155..0x157), clamped to ``joint_limits``; NaN refused."""
