@@ -33,10 +33,16 @@ the two never interleave packets on the wire. ``connect()`` sets the servo's Bus
 (address 98, ``bus_watchdog_ms``): a host that stops talking for that long and the servo stops
 in place, torque on (see ``ADDR_BUS_WATCHDOG``).
 
+Every READ (the state read, and the reads of a connect) goes out in the driver's own Protocol
+2.0 framing (:mod:`yor_host.hal.gripper_packets`: the SDK's bytes, rules and timeouts, the status
+read whole in a few system calls instead of the SDK's byte lists; cross-checked against the SDK
+in tests/hal/test_gripper_packets.py); pings, writes and reboots stay the SDK's.
+
 The module is split: the control table and the models in :mod:`yor_host.hal.gripper_table`, the
 errors in :mod:`yor_host.hal.gripper_errors`, the shared port (and its waiting port handler) in
-:mod:`yor_host.hal.gripper_bus`; every name is re-exported here, so ``yor_host.hal.gripper`` is
-the one module its users import.
+:mod:`yor_host.hal.gripper_bus`, the READ's framing in :mod:`yor_host.hal.gripper_packets`, the
+state read's layouts, its decode and the state in :mod:`yor_host.hal.gripper_state`; every
+public name is re-exported here, so ``yor_host.hal.gripper`` is the one module its users import.
 """
 
 from __future__ import annotations
@@ -45,7 +51,6 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Self
 
@@ -63,6 +68,16 @@ from yor_host.hal.gripper_errors import (
     GripperRefusedError,
     GripperTimeoutError,
 )
+from yor_host.hal.gripper_packets import packet_timeout_s, read_transaction
+from yor_host.hal.gripper_state import (
+    FULL_LAYOUT,
+    GripperState,
+    GripperStats,
+    StateLayout,
+    block_layout,
+    decode_state,
+    indirect_addresses,
+)
 from yor_host.hal.gripper_table import *  # noqa: F403 (re-exported: g.ADDR_*, MODELS, ...)
 from yor_host.hal.gripper_table import (
     ADDR_BUS_WATCHDOG,
@@ -71,28 +86,18 @@ from yor_host.hal.gripper_table import (
     ADDR_GOAL_POSITION,
     ADDR_HARDWARE_ERROR,
     ADDR_INDIRECT_ADDRESS_1,
-    ADDR_MOVING,
     ADDR_OPERATING_MODE,
-    ADDR_PRESENT_CURRENT,
-    ADDR_PRESENT_INPUT_VOLTAGE,
     ADDR_PRESENT_POSITION,
-    ADDR_PRESENT_TEMPERATURE,
-    ADDR_PRESENT_VELOCITY,
     ADDR_PROFILE_VELOCITY,
-    ADDR_REALTIME_TICK,
     ADDR_TORQUE_ENABLE,
-    BUS_WATCHDOG_ERROR,
     BUS_WATCHDOG_MAX_UNITS,
     BUS_WATCHDOG_UNIT_MS,
-    CONTROL_TABLE_END,
     MODE_CURRENT_BASED_POSITION,
     MODELS,
     PROFILE_VELOCITY_RPM_PER_UNIT,
     RAD_PER_TICK,
     STATE_BLOCK_SIZE,
-    STATE_ITEMS,
     STATUS_ALERT,
-    VOLTAGE_V_PER_UNIT,
     DynamixelModel,
     hardware_error_names,
     status_error_text,
@@ -104,71 +109,6 @@ _PKT_ID, _PKT_LENGTH_L, _PKT_LENGTH_H, _PKT_INSTRUCTION, _PKT_ERROR = 4, 5, 6, 7
 _PKT_PARAMETER0 = 8
 
 log = logging.getLogger(__name__)
-
-_FULL_READ = (ADDR_TORQUE_ENABLE, CONTROL_TABLE_END - ADDR_TORQUE_ENABLE)
-_FULL_OFFSETS = {addr: addr - ADDR_TORQUE_ENABLE for addr, _size in STATE_ITEMS}
-
-
-def _block_offsets() -> dict[int, int]:
-    offsets, at = {}, 0
-    for addr, size in STATE_ITEMS:
-        offsets[addr] = at
-        at += size
-    return offsets
-
-
-_BLOCK_OFFSETS = _block_offsets()
-
-
-def indirect_addresses() -> bytes:
-    """The Indirect Address table (from Indirect Address 1) that maps ``STATE_ITEMS``, byte by
-    byte, into Indirect Data 1.. (2 bytes per slot, little-endian)."""
-    out = bytearray()
-    for addr, size in STATE_ITEMS:
-        for k in range(size):
-            out += (addr + k).to_bytes(2, "little")
-    return bytes(out)
-
-
-# -- data -------------------------------------------------------------------------------------
-@dataclass
-class GripperStats:
-    transactions: int = 0
-    retries: int = 0
-    timeouts: int = 0
-    corrupt_replies: int = 0
-    """Replies with a bad CRC or cut short (the SDK's COMM_RX_CORRUPT)."""
-    refused: int = 0
-    reboots: int = 0
-
-
-@dataclass(frozen=True)
-class GripperState:
-    """One read of the servo's state, in SI units (angles from ``center_ticks``)."""
-
-    stamp_s: float
-    position_rad: float
-    velocity_rad_s: float
-    current_ma: float
-    goal_position_rad: float
-    goal_current_ma: float
-    temperature_c: float
-    voltage_v: float
-    moving: bool
-    torque_enabled: bool
-    hardware_errors: tuple[str, ...]
-    alert: bool
-    bus_watchdog_expired: bool
-    """The servo's Bus Watchdog fired (address 98 reads -1): it stopped, and refuses goals until
-    ``clear_bus_watchdog()``."""
-    realtime_tick_ms: int
-    """The servo's own millisecond clock (Realtime Tick, address 120; wraps at 32767)."""
-    gripping: bool
-    """Stalled short of the goal with the current near the goal current, and not where the
-    fingers meet: an object is held."""
-    closed_empty: bool
-    """Stalled where the fingers meet: closed on nothing."""
-
 
 
 def _no_value(reply: tuple[int, int]) -> tuple[None, int, int]:
@@ -266,12 +206,15 @@ class GripperDriver:
         """The last transaction was answered (a timeout: False): ``GripperBus.keep_others_alive``
         pings only answering servos."""
         self.use_indirect = indirect
-        self.state_block: tuple[int, int] = _FULL_READ
-        """(address, length) of the state read in use: the indirect block or 64..146."""
+        self._layout: StateLayout = FULL_LAYOUT
         self.state_block_pending = False
         """The indirect mapping is written (or may be there, adopted) but not read back yet:
         ``verify_state_block`` (or the next ``read_state``, one transaction more) does."""
-        self._offsets = _FULL_OFFSETS
+
+    @property
+    def state_block(self) -> tuple[int, int]:
+        """(address, length) of the state read in use: the indirect block or 64..146."""
+        return self._layout.block
 
     # -- naming -----------------------------------------------------------------------------
     @property
@@ -376,27 +319,17 @@ class GripperDriver:
         raise GripperCommError(f"{self._who}: {what} failed: {self._ph.getTxRxResult(last)}")
 
     def _read(self, address: int, length: int, what: str, retries: int | None = None) -> bytes:
-        data = self._txrx(f"read of {what} (addr {address}, {length} bytes)",
-                          lambda: self._read_once(address, length), retries=retries)
-        return bytes(data)
+        data: bytes = self._txrx(f"read of {what} (addr {address}, {length} bytes)",
+                                 lambda: self._read_once(address, length), retries=retries)
+        return data
 
-    def _read_once(self, address: int, length: int) -> tuple[list[int], int, int]:
-        """One READ through the SDK's ``txRxPacket``, the reply's length checked: the SDK's
-        ``readTxRx`` slices whatever status packet came from this ID, so a late reply to an
-        earlier request (one that had timed out) of another length would be taken as this
-        one's data. A status whose length is not this read's is a corrupt reply (retried)."""
-        tx = [0] * 14
-        tx[_PKT_ID] = self.dxl_id
-        tx[_PKT_LENGTH_L], tx[_PKT_LENGTH_H] = 7, 0
-        tx[_PKT_INSTRUCTION] = dxl.INST_READ
-        tx[_PKT_PARAMETER0:_PKT_PARAMETER0 + 4] = [address & 0xFF, address >> 8,
-                                                    length & 0xFF, length >> 8]
-        rx, result, error = self._ph.txRxPacket(self._port, tx)
-        if result != dxl.COMM_SUCCESS:
-            return [], result, error
-        if (rx[_PKT_LENGTH_L] | rx[_PKT_LENGTH_H] << 8) != length + 4:  # instr, error, CRC
-            return [], dxl.COMM_RX_CORRUPT, 0
-        return list(rx[_PKT_PARAMETER0 + 1:_PKT_PARAMETER0 + 1 + length]), result, rx[_PKT_ERROR]
+    def _read_once(self, address: int, length: int) -> tuple[bytes, int, int]:
+        """One READ in the project's own framing (:mod:`yor_host.hal.gripper_packets`: the SDK's
+        bytes, rules and timeouts, in a few system calls), the reply's length checked: a late
+        reply to an earlier request (one that had timed out) of another length is a corrupt
+        reply (retried), never this one's data."""
+        return read_transaction(self._port.ser.fileno(), self.dxl_id, address, length,
+                                packet_timeout_s(self.baudrate, 11 + length))
 
     def _write(self, address: int, size: int, value: int, what: str,
                retries: int | None = None) -> None:
@@ -533,7 +466,7 @@ class GripperDriver:
         self._write_bus_watchdog()
 
     def _read_whole(self) -> None:
-        self.state_block, self._offsets = _FULL_READ, _FULL_OFFSETS
+        self._layout = FULL_LAYOUT
         self.state_block_pending = False
 
     def _map_state_block(self, torque_off: bool) -> None:
@@ -570,13 +503,12 @@ class GripperDriver:
                     log.warning("gripper %s: %s", self.dxl_id, e)
                 self.state_block_pending = False
                 if have == want:
-                    self.state_block = (self.model.indirect_data_1, STATE_BLOCK_SIZE)
-                    self._offsets = _BLOCK_OFFSETS
+                    self._layout = block_layout(self.model.indirect_data_1)
                 else:
                     log.warning("gripper %s: the indirect address table is not the state "
                                 "mapping (adopted with torque on, or not kept); its state is "
                                 "read whole (64..146)", self.dxl_id)
-            return self._offsets is _BLOCK_OFFSETS
+            return self._layout is not FULL_LAYOUT
 
     def _refuse_to_release(self) -> None:
         """Torque is on with another configuration, which only a torque-off can change: refused
@@ -717,50 +649,16 @@ class GripperDriver:
         unit = self._unit()
         if self.state_block_pending:
             self.verify_state_block(retries)
-        address, length = self.state_block
-        raw = self._read(address, length, "state", retries)
-        off = self._offsets
-        volts = off[ADDR_PRESENT_INPUT_VOLTAGE]
-        if off is _BLOCK_OFFSETS and raw[volts] == raw[volts + 1] == 0:
+        layout = self._layout
+        raw = self._read(layout.address, layout.length, "state", retries)
+        volts = layout.voltage_at
+        if layout is not FULL_LAYOUT and raw[volts] == raw[volts + 1] == 0:
             # The servo restarted behind the host's back: its Indirect Data reads itself.
             log.warning("gripper %s: the indirect block reads 0 V (the servo restarted); read "
                         "whole until the next connect maps it again", self.dxl_id)
             self._read_whole()
             return self.read_state(retries)
-        now = self._clock()
-
-        def u(addr: int, size: int) -> int:
-            at = off[addr]
-            return int.from_bytes(raw[at:at + size], "little")
-
-        def s(addr: int, size: int) -> int:
-            at = off[addr]
-            return int.from_bytes(raw[at:at + size], "little", signed=True)
-
-        position = self.ticks_to_rad(s(ADDR_PRESENT_POSITION, 4))
-        goal = self.ticks_to_rad(s(ADDR_GOAL_POSITION, 4))
-        current = s(ADDR_PRESENT_CURRENT, 2) * unit
-        goal_current = u(ADDR_GOAL_CURRENT, 2) * unit
-        hw = u(ADDR_HARDWARE_ERROR, 1)
-        watchdog_expired = u(ADDR_BUS_WATCHDOG, 1) == BUS_WATCHDOG_ERROR
-        torque = bool(u(ADDR_TORQUE_ENABLE, 1))
-        moving = bool(u(ADDR_MOVING, 1))
-        opening = 1.0 if self.open_rad >= self.closed_rad else -1.0
-        stalled = (torque and goal_current > 0
-                   and abs(current) >= self.grip_current_fraction * goal_current
-                   and abs(goal - position) > self.grip_position_error_rad)
-        empty = (position - self.fingers_meet_rad) * opening <= self.grip_position_error_rad
-        rpm = s(ADDR_PRESENT_VELOCITY, 4) * PROFILE_VELOCITY_RPM_PER_UNIT
-        return GripperState(
-            stamp_s=now, position_rad=position, velocity_rad_s=rpm * 2 * math.pi / 60.0,
-            current_ma=current, goal_position_rad=goal, goal_current_ma=goal_current,
-            temperature_c=float(u(ADDR_PRESENT_TEMPERATURE, 1)),
-            voltage_v=u(ADDR_PRESENT_INPUT_VOLTAGE, 2) * VOLTAGE_V_PER_UNIT,
-            moving=moving, torque_enabled=torque, hardware_errors=hardware_error_names(hw),
-            alert=self.alert or hw != 0, bus_watchdog_expired=watchdog_expired,
-            realtime_tick_ms=u(ADDR_REALTIME_TICK, 2),
-            gripping=stalled and not empty,
-            closed_empty=stalled and empty)
+        return decode_state(layout.unpack(raw), unit, self, self._clock(), self.alert)
 
     def reboot(self) -> tuple[str, ...]:
         """Reboot the servo (clears a latched hardware error), wait for it, configure it again.

@@ -34,7 +34,8 @@ period. It is switched on again before any new goal is written and as soon as a 
 jaw no longer squeezing.
 
 Feedback: one state read per ``poll_period_s`` (also what feeds the servo's Bus Watchdog while
-the supervisor runs); the first poll after a connect reads the driver's indirect mapping back
+the supervisor runs; due ``POLL_EARLY`` of a period early, so a loop at the poll period reads at
+every tick); the first poll after a connect reads the driver's indirect mapping back
 instead (``verify_state_block``), and the state follows at the next step. A servo that stops
 answering costs the shared bus an SDK timeout per try (about 40 ms for a state read of the
 indirect block, 50 ms for one read whole, 36 ms for a write), so its timeouts are kept apart by
@@ -80,6 +81,9 @@ from yor_host.safety.limits import command_number
 
 TICK_WRAP_MS = 32768  # Realtime Tick counts 0..32767 ms
 POLL_PERIOD_S = 0.02  # 50 Hz: five reads within the shipped 100 ms Bus Watchdog
+POLL_EARLY = 0.25
+"""A state read is due this fraction of ``poll_period_s`` early: a loop ticking at the poll
+period (its ticks a little early or late) reads at every tick, not at every other one."""
 SILENT_AFTER = 2  # consecutive timeouts before a servo counts as silent (a loaded host: one)
 SILENT_PROBE_S = 0.25  # a silent servo: one single-try ping this often (36 ms: 15 % of the bus)
 
@@ -210,8 +214,8 @@ class GripperSubsystem:
 
     def poll_feedback(self, now_s: float) -> Sequence[Feedback]:
         resting = not self._may_try(now_s)
-        if resting or now_s - self._last_poll_s < (SILENT_PROBE_S if self.silent
-                                                    else self.poll_period_s):
+        due = SILENT_PROBE_S if self.silent else self.poll_period_s * (1.0 - POLL_EARLY)
+        if resting or now_s - self._last_poll_s < due:
             return ()
         self._last_poll_s = now_s
         if self.silent:
@@ -342,4 +346,4 @@ def build_grippers(arms: ArmsConfig, port: str | None = None, *,
     return bus, subs
 
 
-__all__ = ["POLL_PERIOD_S", "GripperLimits", "GripperSubsystem", "build_grippers"]
+__all__ = ["POLL_EARLY", "POLL_PERIOD_S", "GripperLimits", "GripperSubsystem", "build_grippers"]
