@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -472,9 +473,17 @@ CLOUD_LIMITS: Final[Limits] = Limits(max_message_bytes=1 << 21, max_array_elemen
 _tls = threading.local()
 
 
+_LE_F8: Final = np.dtype("<f8")
+
+
 def _enc_hook(obj: Any) -> Any:
     if isinstance(obj, np.ndarray):
         frames: list[bytes] = _tls.frames
+        if obj.dtype is _LE_F8 and obj.ndim and obj.flags.c_contiguous:
+            # Already what the frame holds (the state message's arrays): its bytes as they are,
+            # exactly what the conversion below would return.
+            frames.append(obj.tobytes())
+            return {"frame": len(frames), "dtype": "<f8", "shape": list(obj.shape)}
         # float32 stays float32 (a depth cloud: half the bytes); everything else as float64.
         dtype = "<f4" if obj.dtype == np.float32 else "<f8"
         arr = np.ascontiguousarray(obj, dtype=dtype)
@@ -500,17 +509,23 @@ def encode(msg: _Msg) -> list[bytes]:
 _PATH = re.compile(r" - at `\$\.?(.*)`$")
 
 
+_ARRAY_KEYS: Final[frozenset[str]] = frozenset({"frame", "dtype", "shape"})
+_ITEMSIZE: Final[dict[str, int]] = {d: np.dtype(d).itemsize for d in DTYPES}
+
+
 def _dec_hook(tp: type, obj: Any) -> Any:
     if tp is not np.ndarray:
         raise TypeError(f"unsupported type {tp!r}")
-    limits: Limits = _tls.limits
-    frames: Sequence[bytes] = _tls.in_frames
-    if not isinstance(obj, dict) or set(obj) != {"frame", "dtype", "shape"}:
+    tls = _tls
+    limits: Limits = tls.limits
+    frames: Sequence[bytes] = tls.in_frames
+    if type(obj) is not dict or obj.keys() != _ARRAY_KEYS:
         raise ValueError("an array must be {frame, dtype, shape}")
     index, dtype, shape = obj["frame"], obj["dtype"], obj["shape"]
     if type(index) is not int or not 1 <= index < len(frames):
         raise ValueError(f"array frame {index!r} not among frames 1..{len(frames) - 1}")
-    if dtype not in DTYPES:
+    itemsize = _ITEMSIZE.get(dtype)  # an unhashable dtype: TypeError, as `in DTYPES` raised
+    if itemsize is None:
         raise ValueError(f"dtype {dtype!r} not one of {', '.join(sorted(DTYPES))}")
     if (not isinstance(shape, list) or len(shape) > 4
             or not all(type(n) is int and n >= 0 for n in shape)):
@@ -520,11 +535,12 @@ def _dec_hook(tp: type, obj: Any) -> Any:
         raise ValueError(f"{count} elements above the topic's limit of "
                          f"{limits.max_array_elements}"
                          + (f" ({limits.name})" if limits.name else ""))
-    if index in _tls.used:
+    used: set[int] = tls.used
+    if index in used:
         raise ValueError(f"frame {index} used twice")
-    _tls.used.add(index)
+    used.add(index)
     buf = frames[index]
-    want = count * np.dtype(dtype).itemsize
+    want = count * itemsize
     if len(buf) != want:
         raise ValueError(f"frame {index} holds {len(buf)} bytes; shape {shape} {dtype} needs "
                          f"{want}")
@@ -573,6 +589,7 @@ def _decode(decoder: msgspec.msgpack.Decoder[Any], frames: Sequence[bytes],
 
 
 _PLAIN: Final[frozenset[type]] = frozenset({int, str, bool, bytes, type(None)})
+_SUM_CHECK_MAX: Final[int] = 64  # arrays up to this size: finite by their sum (plain floats)
 
 
 def _check(value: Any, path: str) -> None:
@@ -581,6 +598,10 @@ def _check(value: Any, path: str) -> None:
     if t in _PLAIN:
         return
     if t is np.ndarray:
+        # A few numbers (a pose, a joint vector): their sum is finite only when every one is
+        # (a sum that overflows, or any NaN / inf, goes on to the element-wise check below).
+        if value.size <= _SUM_CHECK_MAX and math.isfinite(sum(value.ravel().tolist())):
+            return
         if not np.isfinite(value).all():
             i = int(np.flatnonzero(~np.isfinite(value.ravel()))[0])
             raise MessageError(f"{path}[{i}]", "must be finite", float(value.ravel()[i]))
@@ -596,9 +617,13 @@ def _check(value: Any, path: str) -> None:
                 continue
             if vt is float and math.isfinite(v):
                 continue
-            sub = f"{path}.{name}" if path else name
             want = shapes.get(name)
-            if want is not None and vt is np.ndarray and not _shape_ok(v.shape, want):
+            if (vt is np.ndarray and (want is None or v.shape == want)
+                    and v.size <= _SUM_CHECK_MAX and math.isfinite(sum(v.ravel().tolist()))):
+                continue  # a small array of its shape, every number finite: no path built
+            sub = f"{path}.{name}" if path else name
+            if (want is not None and vt is np.ndarray and v.shape != want
+                    and not _shape_ok(v.shape, want)):
                 shown = "(" + ", ".join("N" if n < 0 else str(n) for n in want) + (
                     ",)" if len(want) == 1 else ")")
                 raise MessageError(sub, f"shape must be {shown}, got {v.shape}")
@@ -627,10 +652,83 @@ def message_type(frames: Sequence[bytes], limits: Limits = REQUEST_LIMITS) -> st
         return ""
 
 
+class _ArrayRef(msgspec.Struct, forbid_unknown_fields=True):
+    """An array's entry in a header, as :func:`_dec_hook` reads it."""
+
+    frame: int
+    dtype: str
+    shape: list[int]
+
+
+class _SlamHeader(_Request, tag="slam_pose", kw_only=True):
+    """:class:`SlamPose`'s header with its two arrays' entries left unread (the fast path)."""
+
+    source: Name
+    age_s: float = 0.0
+    position_m: _ArrayRef
+    quat_wxyz: _ArrayRef
+    ok: bool = True
+    loop_closure: bool = False
+
+
+_SLAM_HEADER_DECODER = msgspec.msgpack.Decoder(_SlamHeader)
+_UNPACK: Final[dict[tuple[str, int], struct.Struct]] = {
+    (dtype, n): struct.Struct(f"<{n}{code}")
+    for dtype, code in (("<f8", "d"), ("<f4", "f")) for n in (3, 4)}
+
+
+def _slam_values(ref: _ArrayRef, frames: Sequence[bytes], n: int) -> list[float] | None:
+    unpack = _UNPACK.get((ref.dtype, n))
+    if unpack is None or ref.shape != [n] or type(ref.frame) is not int:
+        return None
+    buf = frames[ref.frame]
+    if len(buf) != unpack.size:
+        return None
+    values = list(unpack.unpack(buf))
+    return values if math.isfinite(sum(values)) else None
+
+
+def _slam_fast(frames: Sequence[bytes], limits: Limits) -> SlamPose | None:
+    """The SLAM pose (120 Hz: the most frequent request) when it is exactly a well-formed one --
+    three frames within ``limits``, its header a ``slam_pose`` with every field valid, the two
+    arrays float64 or float32 of shapes (3,) and (4,) in frames 1 and 2, every number finite --
+    read without the general decoder's array hook and walk; None for anything else, which the
+    general decoder then accepts or refuses as ever. The same values: float32 widened exactly."""
+    if len(frames) != 3 or limits.max_array_elements < 4:
+        return None
+    header = frames[0]
+    if len(header) + len(frames[1]) + len(frames[2]) > limits.max_message_bytes:
+        return None
+    try:
+        h = _SLAM_HEADER_DECODER.decode(header)
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return None
+    p, q = h.position_m, h.quat_wxyz
+    if {p.frame, q.frame} != {1, 2} or not (math.isfinite(h.stamp_s)
+                                            and math.isfinite(h.age_s)):
+        return None
+    pos, quat = _slam_values(p, frames, 3), _slam_values(q, frames, 4)
+    if pos is None or quat is None:
+        return None
+    return SlamPose(seq=h.seq, stamp_s=h.stamp_s, source=h.source, age_s=h.age_s,
+                    position_m=np.array(pos, dtype=np.float64),
+                    quat_wxyz=np.array(quat, dtype=np.float64), ok=h.ok,
+                    loop_closure=h.loop_closure)
+
+
 def decode_request(frames: Sequence[bytes], limits: Limits = REQUEST_LIMITS,
                    cloud_limits: Limits = CLOUD_LIMITS) -> Request:
     """A request (or refuses it with a MessageError naming the field and the limit). A
-    ``depth_cloud`` is held to ``cloud_limits``, every other request to ``limits``."""
+    ``depth_cloud`` is held to ``cloud_limits``, every other request to ``limits``. A
+    well-formed SLAM pose takes a shorter path to the same message (:func:`_slam_fast`)."""
+    fast = _slam_fast(frames, limits)
+    if fast is not None:
+        return fast
+    return _decode_request(frames, limits, cloud_limits)
+
+
+def _decode_request(frames: Sequence[bytes], limits: Limits, cloud_limits: Limits) -> Request:
+    """:func:`decode_request` by the general decoder, for every request."""
     tag = message_type(frames, limits)
     msg: Request = _decode(_REQUEST_DECODER, frames,
                            cloud_limits if tag == "depth_cloud" else limits)

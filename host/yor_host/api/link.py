@@ -213,15 +213,15 @@ class SupervisorLink:
                   ok: bool = True, loop_closure: bool = False) -> str:
         """A SLAM pose, stamped ``now - age_s``: the runtime's verdict."""
         self.sensor_source(source_name)
-        q = [float(v) for v in quat_wxyz]  # four numbers: plain floats beat numpy here
-        norm = math.sqrt(sum(v * v for v in q))
+        q = _float_list(quat_wxyz)  # four numbers: plain floats beat numpy here
+        norm = math.sqrt(sum([v * v for v in q]))
         if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
             raise CommandError("nav", "quat_wxyz", round(norm, 6),
                                f"must be a unit quaternion (norm within {QUAT_NORM_TOLERANCE:g}"
                                " of 1)")
         stamp = self._stamp("nav", age_s)
         sensors = self._need_sensors("slam_pose")
-        return sensors.slam([float(v) for v in position_m], [v / norm for v in q], stamp, ok,
+        return sensors.slam(_float_list(position_m), [v / norm for v in q], stamp, ok,
                             loop_closure)
 
     def feed_cloud(self, source_name: str, points_camera: Any, base_t_camera: Any,
@@ -314,10 +314,12 @@ class SupervisorLink:
         now = self.clock.now()
         sup = self.supervisor
         subs = {}
-        for name in sup.subsystems():
-            faults = sorted({f for fs in sup.device_faults(name).values() for f in fs})
-            subs[name] = SubsystemStatus(state=sup.state(name).value,
-                                         latched=sup.latched_reason(name), faults=faults)
+        # The supervisor's own table, read as subsystems() / state() / latched_reason() /
+        # device_faults() read it, without a call and a dict copy each (100 Hz, under the lock).
+        for name, s in sup._subs.items():
+            faults = [f for fs in s.device_faults.values() for f in fs]
+            subs[name] = SubsystemStatus(state=s.state._value_, latched=s.latched,
+                                         faults=sorted(set(faults)) if faults else [])
         estopped = sup.estop.latched
         return now, subs, estopped, sup.estop.reason if estopped else ""
 
@@ -330,6 +332,15 @@ class SupervisorLink:
         return RobotState(stamp_s=now, seq=self._seq, estopped=estopped, estop_reason=reason,
                           subsystems=subs, lift=measured.lift, base=measured.base,
                           arms=measured.arms, grippers=measured.grippers, nav=measured.nav)
+
+
+def _float_list(values: Any) -> list[float]:
+    """``[float(v) for v in values]``; a float64 array's ``tolist()`` (the same floats, without
+    a numpy scalar per element)."""
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
+        out: list[float] = values.tolist()
+        return out
+    return [float(v) for v in values]
 
 
 class _Locked:

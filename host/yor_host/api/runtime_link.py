@@ -11,7 +11,9 @@ network interface: ONE place, used by ``yor supervise``.
   odometry / fused pose and its *measured* body velocity (the modules' measured states through
   the swerve kinematics), both arms (``q``,
   ``qd``, the MIT law's torque at the measured state, the end effector relative to the top of the
-  lift: present once all of them are known), the grippers, and the navigation's status. The link
+  lift: present once all of them are known), the grippers, and the navigation's status
+  (:func:`nav_status`: the snapshot's values without its dict; the measured twist is solved again
+  only when the module states change, bit for bit). The link
   adds every subsystem's supervisor state and latched fault, so the state carries a member per
   subsystem: ``lift``, ``base``, ``arm_left``, ``arm_right``, ``gripper_left``, ``gripper_right``
   (those wired) and ``nav`` (always; ``unavailable`` without a NavStack).
@@ -30,6 +32,8 @@ network interface: ONE place, used by ``yor supervise``.
 from __future__ import annotations
 
 import math
+import struct
+import weakref
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Final
@@ -52,10 +56,10 @@ from yor_host.config import RobotConfig
 from yor_host.core.errors import CommandError
 from yor_host.kinematics.se2 import SE2
 from yor_host.runtime.robot import RobotRuntime
-from yor_host.runtime.state import arm_arrays, nav_state, pose_dict
+from yor_host.runtime.state import arm_arrays
 
 __all__ = ["NAV_STATUS", "RuntimeLink", "RuntimeNavigation", "api_for", "link_for",
-           "measured_of"]
+           "measured_of", "nav_status"]
 
 #: The navigator's phase -> the wire's nav status (docs/api.md, State).
 NAV_STATUS: Final[dict[str, str]] = {"idle": "idle", "waiting_for_map": "planning",
@@ -280,9 +284,7 @@ def measure_locked(runtime: RobotRuntime) -> _Inner:
         drv = w.base_driver
         states = None if drv is None else drv.module_states()  # type: ignore[attr-defined]
         if states is not None:
-            s = drv.kinematics.to_chassis_speeds(states)  # type: ignore[union-attr]
-            v = (float(s.vx_mps), float(s.vy_mps), float(s.omega_radps))
-            twist = v if all(math.isfinite(x) for x in v) else None
+            twist = _twist_of(drv, states)
     arms: dict[str, ArmState] = {}
     for side in ("left", "right"):
         sub = w.arms.get(side)
@@ -300,30 +302,89 @@ def measure_locked(runtime: RobotRuntime) -> _Inner:
     return lift, odom, twist, arms, grippers
 
 
+# The base's measured twist by driver: (kinematics, the module states' exact bits, the twist).
+# A base at rest repeats its module states, so the 100 Hz state message rarely needs the solve.
+_TWIST_CACHE: weakref.WeakKeyDictionary[Any, tuple[Any, bytes, Any]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _twist_of(drv: Any, states: Sequence[Any]) -> tuple[float, float, float] | None:
+    """``drv.kinematics.to_chassis_speeds(states)`` as finite floats (None if one is not),
+    the last one again when the states are bit for bit the last ones (-0.0 is not 0.0 here)."""
+    kin = drv.kinematics
+    key = struct.pack(f"<{2 * len(states)}d",
+                      *[x for st in states for x in (st.speed_mps, st.angle_rad)])
+    hit = _TWIST_CACHE.get(drv)
+    if hit is not None and hit[0] is kin and hit[1] == key:
+        twist: tuple[float, float, float] | None = hit[2]
+        return twist
+    s = kin.to_chassis_speeds(states)
+    v = (float(s.vx_mps), float(s.vy_mps), float(s.omega_radps))
+    twist = v if all(math.isfinite(x) for x in v) else None
+    _TWIST_CACHE[drv] = (kin, key, twist)
+    return twist
+
+
 def measured_from(runtime: RobotRuntime, inner: _Inner) -> Measured:
     """``Measured`` from :func:`measure_locked`'s reading plus what is read outside the
     runtime's lock: the fused pose and the navigation's status (under its own lock)."""
     lift, odom, twist, arms, grippers = inner
-    nav = _nav(nav_state(runtime, lean=True))
+    nav = nav_status(runtime)
     base = None
     if odom is not None and twist is not None:
         stack = runtime.nav_stack
-        fused = None if stack is None else _pose2(pose_dict(stack.pose))
+        p = None if stack is None else stack.pose
+        fused = None if p is None else Pose2(p.x, p.y, p.theta)
         base = BaseState(odom=odom, fused=fused, vx_mps=twist[0], vy_mps=twist[1],
                          omega_radps=twist[2])
     return Measured(lift=lift, base=base, arms=arms, grippers=grippers, nav=nav)
 
 
+_NO_NAV: Final[str] = "no navigation configured in this runtime"
+_NO_PATH: Final[str] = "no path to the goal on the current map (retried on every update)"
+
+
+def nav_status(rt: RobotRuntime) -> NavStatus:
+    """``_nav(nav_state(rt, lean=True))`` -- the state message's navigation status, the same
+    values read under the navigation's lock -- without the snapshot's dict in between (100 Hz;
+    ``tests/api/test_state_cost_paths.py`` compares the two)."""
+    stack = rt.nav_stack
+    if stack is None:
+        return NavStatus(status="unavailable", message=_NO_NAV)
+    with rt.nav_lock:
+        nav = stack.navigator
+        move = rt._move
+        if move is None:
+            phase: str = nav.phase.value
+            g = nav.goal
+            goal = None if g is None else Pose2(g.pose.x, g.pose.y, g.pose.theta)
+            frame, reason = "map", nav.stop_reason or rt._nav_note
+        else:
+            phase, t = rt._move_phase, move.target
+            goal = Pose2(t.x, t.y, t.theta)
+            frame, reason = rt._move_frame, rt._move_reason
+        mapper = ("threads" if not rt.cfg.nav.mapping_process else
+                  "not started" if rt.mapper is None else rt.mapper.status)
+        mode, slam_ok, slams, clouds = rt._nav_mode, stack.slam_ok, rt._slam_count, rt._cloud_seq
+    phase = str(phase)
+    message = str(reason or "")
+    if phase == "no_path":
+        message = message or _NO_PATH
+    return NavStatus(status=NAV_STATUS.get(phase, phase), goal=goal, message=message,
+                     mode=str(mode or ""), frame=str(frame or "map"),
+                     slam_poses=int(slams or 0), clouds=int(clouds or 0),
+                     mapper=str(mapper or ""), slam_ok=bool(slam_ok))
+
+
 def _nav(n: Mapping[str, Any] | None) -> NavStatus:
     if n is None or not n.get("configured"):
-        return NavStatus(status="unavailable",
-                         message="no navigation configured in this runtime")
+        return NavStatus(status="unavailable", message=_NO_NAV)
     goal = n.get("goal")
     pose = None if goal is None else Pose2(goal["x_m"], goal["y_m"], goal["theta_rad"])
     phase = str(n["phase"])
     message = str(n.get("stop_reason") or "")
     if phase == "no_path":
-        message = message or "no path to the goal on the current map (retried on every update)"
+        message = message or _NO_PATH
     return NavStatus(status=NAV_STATUS.get(phase, phase), goal=pose, message=message,
                      mode=str(n.get("mode") or ""), frame=str(n.get("frame") or "map"),
                      slam_poses=int(n.get("slam_poses") or 0), clouds=int(n.get("clouds") or 0),

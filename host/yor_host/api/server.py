@@ -48,7 +48,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final, cast
 
 import zmq
 import zmq.auth
@@ -75,8 +75,16 @@ __all__ = ["ApiServer", "Lease", "WireError", "keys_dir"]
 log = logging.getLogger(__name__)
 
 MAX_FRAMES = 17  # a header and at most 16 array frames per request
+# pyzmq's flags are enums: send_multipart / recv_multipart combine them per frame (an enum `|`
+# each, ~20 us a state message of 12 frames); the server's own loops pass these plain ints.
+_NOBLOCK: Final[int] = int(zmq.NOBLOCK)
+_MORE: Final[int] = int(zmq.SNDMORE | zmq.NOBLOCK)
+_RCVMORE: Final[int] = int(zmq.RCVMORE)
+_EVENTS: Final[int] = int(zmq.EVENTS)
+_POLLIN: Final[int] = int(zmq.POLLIN)
 MAX_SENSOR_GUARDS = 64  # (connection, sensor source) pairs remembered for replay / stale checks
 BUSY_LOG_S = 5.0  # a state message skipped while the runtime is busy: said at most this often
+_SENSORS: Final = (m.SlamPose, m.DepthCloud)
 
 
 class WireError(ProtocolError):
@@ -270,21 +278,30 @@ class ApiServer:
                         self.stats["skipped_busy"], e)
 
     def _drain(self, sock: zmq.Socket[Any], handle: Any, budget: int = 64) -> None:
+        """Up to ``budget`` messages of ``sock``, each answered. Called when the poller says one
+        is waiting; after each, the socket's events say whether another is (no recv ending in
+        an ``Again`` exception each time round)."""
+        curve = self.cfg.curve
         for _ in range(budget):
             try:
-                parts = sock.recv_multipart(zmq.NOBLOCK, copy=False)
+                parts = _recv(sock, copy=not curve)  # under CURVE: frames, for their User-Id
             except zmq.Again:
                 return
-            if len(parts) < 2:
-                continue  # no routing identity: nothing to answer
-            ident, frames = parts[0].bytes, [p.bytes for p in parts[1:]]
-            self._peer = self._peer_name(parts[1]) if self.cfg.curve else None
-            self._ident = ident
-            reply = handle(frames)
-            try:
-                sock.send_multipart([ident, *m.encode(reply)], zmq.NOBLOCK)
-            except zmq.ZMQError as e:
-                log.warning("api: reply not sent: %s", e)
+            if len(parts) >= 2:  # else no routing identity: nothing to answer
+                if curve:
+                    self._peer = self._peer_name(parts[1])
+                    ident, frames = parts[0].bytes, [p.bytes for p in parts[1:]]
+                else:
+                    self._peer = None
+                    ident, frames = parts[0], parts[1:]
+                self._ident = ident
+                reply = handle(frames)
+                try:
+                    _send(sock, [ident, *m.encode(reply)])
+                except zmq.ZMQError as e:
+                    log.warning("api: reply not sent: %s", e)
+            if not cast(int, sock.get(_EVENTS)) & _POLLIN:
+                return
 
     def _peer_name(self, frame: zmq.Frame) -> str:
         try:
@@ -366,6 +383,8 @@ class ApiServer:
     def _dispatch(self, req: m.Request) -> m.Reply:
         link = self.link
         now = link.now()
+        if isinstance(req, _SENSORS):  # the most frequent (SLAM at 120 Hz): asked first
+            return self._sensor(req, now)
         if isinstance(req, m.LeaseAcquire):
             return self._acquire(req, now)
         if isinstance(req, m.Reset):
@@ -379,8 +398,6 @@ class ApiServer:
             return self._ok(req.seq)
         if isinstance(req, m.EStop):
             return self._handle_estop(m.encode(req))
-        if isinstance(req, m.SlamPose | m.DepthCloud):
-            return self._sensor(req, now)
         lease = self._lease(req.lease)
         lease.guard.check(req.seq, req.stamp_s, now)
         if isinstance(req, m.LeaseRenew):
@@ -565,9 +582,10 @@ class ApiServer:
                 self._end(lease, f"expired (no command or renewal for {lease.timeout_s:g} s)",
                           now)
         state = self.link.state()
-        for name, status in state.subsystems.items():
-            if status.state != "enabled":
-                self._drop_standing(name)
+        if self.leases:
+            for name, status in state.subsystems.items():
+                if status.state != "enabled":
+                    self._drop_standing(name)
         for lease in self.leases.values():
             for subsystem, command in list(lease.standing.items()):
                 try:
@@ -577,10 +595,26 @@ class ApiServer:
                     self._event(now, f"lease {lease.id}: standing {subsystem} command "
                                      f"dropped: {e}")
         try:
-            self.pub.send_multipart([b"state", *m.encode(state)], zmq.NOBLOCK)
+            _send(self.pub, [b"state", *m.encode(state)])
             self.stats["published"] += 1
         except zmq.Again:
             pass
+
+
+def _send(sock: zmq.Socket[Any], frames: Sequence[bytes]) -> None:
+    """``sock.send_multipart(frames, zmq.NOBLOCK)``, the same frames, with plain int flags."""
+    last = len(frames) - 1
+    for i, frame in enumerate(frames):
+        sock.send(frame, _MORE if i < last else _NOBLOCK)
+
+
+def _recv(sock: zmq.Socket[Any], copy: bool) -> list[Any]:
+    """``sock.recv_multipart(zmq.NOBLOCK, copy=copy)`` with plain int flags (``zmq.Again`` when
+    nothing waits): bytes, or ``zmq.Frame`` objects when ``copy`` is False."""
+    parts = [sock.recv(_NOBLOCK, copy=copy)]
+    while sock.get(_RCVMORE):
+        parts.append(sock.recv(_NOBLOCK, copy=copy))
+    return parts
 
 
 def _text(value: object) -> str:

@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import weakref
 from collections.abc import Iterable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
@@ -175,8 +175,9 @@ def _common(rt: RobotRuntime, name: str, now: float) -> dict[str, Any]:
 
 # The end effector's pose by side, for the joint angles and lift travel it was computed at: in a
 # hold the measured angles repeat (0.001 rad feedback), so the 100 Hz stream rarely needs the FK.
-_EE_CACHE: weakref.WeakKeyDictionary[Any, dict[str, tuple[tuple[float, ...], Any]]] = (
-    weakref.WeakKeyDictionary())
+# Per side ``[key, ee, arrays]`` (:func:`_ee_entry`).
+_EE_CACHE: weakref.WeakKeyDictionary[Any, dict[str, list[Any]]] = weakref.WeakKeyDictionary()
+_UNMADE: Final = object()  # an entry's arrays not made yet
 
 
 def arm_state(rt: RobotRuntime, side: str, sub: ArmSubsystem) -> dict[str, Any]:
@@ -198,28 +199,50 @@ def arm_state(rt: RobotRuntime, side: str, sub: ArmSubsystem) -> dict[str, Any]:
             "enabled": st.all_enabled, "park_phase": sub.park_phase}
 
 
+_F64: Final = np.dtype(np.float64)
+
+
+def _float_list(v: Any) -> list[float]:
+    """``np.asarray(v, dtype=float).tolist()``; a float64 array's own ``tolist()`` (the same
+    floats) without the conversion call."""
+    if type(v) is np.ndarray and v.dtype is _F64:
+        out: list[float] = v.tolist()
+        return out
+    return np.asarray(v, dtype=float).tolist()  # type: ignore[no-any-return]
+
+
 def _mit_torque(mit: Any, q: list[float], qd: list[float]) -> list[float]:
     """The joint torques the last MIT command asks at (q, qd): kp (q_ref - q) + kd (qd_ref - qd)
     + tau_ff, per joint."""
-    kp, qr, kd, qdr, ff = (np.asarray(v, dtype=float).tolist() for v in (
-        mit.kp, mit.q_ref, mit.kd, mit.qd_ref, mit.tau_ff))
+    kp, qr, kd, qdr, ff = (_float_list(mit.kp), _float_list(mit.q_ref), _float_list(mit.kd),
+                           _float_list(mit.qd_ref), _float_list(mit.tau_ff))
     return [kp[j] * (qr[j] - q[j]) + kd[j] * (qdr[j] - qd[j]) + ff[j] for j in range(len(q))]
+
+
+def _ee_entry(rt: RobotRuntime, side: str, sub: ArmSubsystem, model: Any,
+              q: list[float]) -> list[Any]:
+    """The cache entry ``[key, ee, arrays]`` of the arm's EE pose at (q, lift travel), computed
+    on a miss (``arrays``: :func:`arm_arrays`' pair, made from ``ee`` on its first use)."""
+    travel = float(sub.lift_travel_m())
+    key = (*q, travel)
+    cache = _EE_CACHE.get(rt)
+    if cache is None:
+        cache = _EE_CACHE.setdefault(rt, {})
+    hit = cache.get(side)
+    if hit is not None and hit[0] == key:
+        return hit
+    pos, quat = model.ee_pose(side, np.asarray(q, dtype=float), travel)
+    ee = {"position_m": _floats(pos.tolist()), "quat_wxyz": _floats(quat.tolist())}
+    entry = [key, ee, _UNMADE]
+    cache[side] = entry
+    return entry
 
 
 def _ee_pose(rt: RobotRuntime, side: str, sub: ArmSubsystem, model: Any,
              q: list[float]) -> dict[str, list[float | None]]:
     """The arm's EE pose relative to the top of the lift, cached per (q, lift travel): the
     runtime's one copy, shared by the snapshot and the state message (do not change it)."""
-    travel = float(sub.lift_travel_m())
-    key = (*q, travel)
-    cache = _EE_CACHE.setdefault(rt, {})
-    hit = cache.get(side)
-    if hit is not None and hit[0] == key:
-        ee: dict[str, list[float | None]] = hit[1]
-        return ee
-    pos, quat = model.ee_pose(side, np.asarray(q, dtype=float), travel)
-    ee = {"position_m": _floats(pos.tolist()), "quat_wxyz": _floats(quat.tolist())}
-    cache[side] = (key, ee)
+    ee: dict[str, list[float | None]] = _ee_entry(rt, side, sub, model, q)[1]
     return ee
 
 
@@ -228,6 +251,22 @@ def _array(values: list[float | None]) -> np.ndarray | None:
     if None in values or not math.isfinite(sum(values)):  # type: ignore[arg-type]
         return None
     return np.asarray(values, dtype=np.float64)
+
+
+def _ee_arrays(entry: list[Any]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The entry's (position, quaternion) as float64 arrays, made once per pose and read-only:
+    successive state messages share them while the arm holds still (none may change them)."""
+    arrays = entry[2]
+    if arrays is _UNMADE:
+        ee = entry[1]
+        pos, quat = _array(ee["position_m"]), _array(ee["quat_wxyz"])
+        arrays = None
+        if pos is not None and quat is not None:
+            pos.flags.writeable = quat.flags.writeable = False
+            arrays = (pos, quat)
+        entry[2] = arrays
+    out: tuple[np.ndarray, np.ndarray] | None = arrays
+    return out
 
 
 def arm_arrays(rt: RobotRuntime, side: str,
@@ -247,9 +286,8 @@ def arm_arrays(rt: RobotRuntime, side: str,
     tau = _mit_torque(mit, q, qd)
     if not math.isfinite(sum(tau)):
         return None
-    ee = _ee_pose(rt, side, sub, model, q)
-    pos_a, quat_a = _array(ee["position_m"]), _array(ee["quat_wxyz"])
-    if pos_a is None or quat_a is None:
+    ee = _ee_arrays(_ee_entry(rt, side, sub, model, q))
+    if ee is None:
         return None
     return (np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64),
-            np.asarray(tau, dtype=np.float64), pos_a, quat_a)
+            np.asarray(tau, dtype=np.float64), ee[0], ee[1])
