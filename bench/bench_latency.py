@@ -108,6 +108,19 @@ class Taps:
             return r
 
         bus.send = tapped_send  # type: ignore[method-assign]
+        send_many = bus.send_many
+
+        def tapped_send_many(msgs: list[Any], timeout: float | None = None) -> Any:
+            reasons = send_many(msgs, timeout)
+            t = time.monotonic()
+            with self.cond:
+                self.frames.extend((t, m.arbitration_id, bytes(m.data))
+                                   for m, why in zip(msgs, reasons, strict=True) if not why)
+                del self.frames[:-2000]
+                self.cond.notify_all()
+            return reasons
+
+        bus.send_many = tapped_send_many  # type: ignore[method-assign]
         sup = rt.supervisor
         submit = sup.submit
 
