@@ -6,16 +6,19 @@ checks the checker itself on made-up edges, so a broken checker cannot pass sile
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "scripts" / "import_graph.py"
 
 
+@functools.cache
 def _graph() -> ModuleType:
     spec = importlib.util.spec_from_file_location("import_graph", SCRIPT)
     assert spec is not None and spec.loader is not None
@@ -25,9 +28,15 @@ def _graph() -> ModuleType:
     return mod
 
 
+@functools.cache
+def _edges() -> tuple[Any, ...]:
+    """The tree's import edges, read once for the module's tests (a few seconds of ast)."""
+    return tuple(_graph().edges())
+
+
 def test_no_import_runs_up_the_layers() -> None:
     g = _graph()
-    bad = g.upward(g.edges())
+    bad = g.upward(list(_edges()))
     assert bad == [], "\n".join(f"{e.path}:{e.line}: {e.source} -> {e.target}: {why}"
                                 for e, why in bad)
 
@@ -40,8 +49,7 @@ def test_every_host_module_has_a_layer() -> None:
 
 
 def test_the_host_never_imports_the_simulator_and_the_firmware_never_imports_the_host() -> None:
-    g = _graph()
-    for e in g.edges():
+    for e in _edges():
         if e.source.startswith("yor_host"):
             assert not e.target.startswith("hil_sim"), e
         if e.source.startswith("yor_lift_fw"):
