@@ -14,7 +14,7 @@ loop           period                                      does
 ``lift``       ``safety.control_period_s`` (50 Hz)         driver I/O, ``step(only="lift")``
 ``base``       ``base.control_period_s`` (100 Hz)          ``step(only="base")``, odometry
 ``arms``       ``arms.control_period_s`` (200 Hz)          both drivers, both arms' steps
-``grippers``   the grippers' read period (50 Hz)           when the gripper subsystem exists
+``grippers``   half the grippers' read period (100 Hz)     when the gripper subsystem exists
 ``nav``        ``1 / nav.tracker.rate_hz`` (50 Hz)         tracking -> ``Source.NAVIGATION``
 ``costmap``    ``1 / nav.local_map.rate_hz`` (10 Hz)       newest depth frame -> live map
                (mapping worker: the tracking rate)         (the worker's newest map -> nav)
@@ -362,11 +362,13 @@ class RobotRuntime:
         if w.arms:
             add("arms", cfg.arms.control_period_s, self._step_arms)
         if w.grippers:
-            # At the grippers' read period: every tick reads both servos (a read is due
-            # safety.gripper.POLL_EARLY of a period early, so a tick up to a quarter period
-            # late still reads; each read also feeds the servos' Bus Watchdog).
+            # Twice the grippers' read rate: each read (which also feeds the servos' Bus
+            # Watchdog) happens on time, not one loop period late. At the read period (both
+            # servos every tick, 50 Hz) it cost ~0.006 core-s/s less but overran
+            # in half its ticks in `yor demo hold` (period p99 136 ms against the 100 ms Bus
+            # Watchdog), as both reads, ~9 ms each at 57 600 baud, fell in one 20 ms tick.
             poll = min(sub.poll_period_s for sub in w.grippers.values())
-            add("grippers", poll, self._step_grippers)
+            add("grippers", poll / 2.0, self._step_grippers)
         if self.nav_stack is not None:
             add("nav", 1.0 / cfg.nav.tracker.rate_hz, self._step_nav)
             if cfg.nav.mapping_process:
