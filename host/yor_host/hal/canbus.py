@@ -202,6 +202,22 @@ def _socketcan_hint(spec: BusSpec, exc: BaseException) -> str:
             f"it up (sudo scripts/can-up.sh {spec.channel}; ip -br link; docs/can.md)")
 
 
+def recv_each(bus: can.BusABC, max_frames: int,
+              out: list[can.Message] | None = None) -> list[can.Message]:
+    """The frames waiting on ``bus``, at most ``max_frames``, one ``recv(0.0)`` at a time
+    (never blocking), appended to ``out`` (a new list by default) and returned: a
+    ``recv_batch`` for a bus that has none, or whose filters python-can's ``recv`` must apply.
+    An error propagates; the frames read before it are in ``out``."""
+    if out is None:
+        out = []
+    while len(out) < max_frames:
+        msg = bus.recv(0.0)
+        if msg is None:
+            break
+        out.append(msg)
+    return out
+
+
 def drain(bus: can.BusABC, handle: Callable[[can.Message], object], max_frames: int,
           stats: BusCounters, who: str = "") -> int:
     """Hand every frame already waiting on ``bus`` to ``handle``, never blocking; returns how

@@ -60,7 +60,7 @@ from typing import Any
 
 import can
 
-from yor_host.hal.canbus import FAST_MESSAGE
+from yor_host.hal.canbus import FAST_MESSAGE, recv_each
 
 log = logging.getLogger(__name__)
 
@@ -438,13 +438,7 @@ class SocketcandBus(can.BusABC):
         ``can.CanOperationError`` when the connection is gone (as :meth:`recv`). With filters
         set, :meth:`recv`'s own path frame by frame (python-can applies them)."""
         if self._filters is not None:
-            out: list[can.Message] = []
-            while len(out) < max_frames:
-                msg = self.recv(0.0)
-                if msg is None:
-                    break
-                out.append(msg)
-            return out
+            return recv_each(self, max_frames)
         rx = self._rx
         with self._rx_lock:
             if len(rx) < max_frames and not self._lost:

@@ -29,7 +29,7 @@ from typing import Any
 import can
 
 from yor_host.core.errors import YorError
-from yor_host.hal.canbus import BusOpenError, open_bus, parse_bus_url
+from yor_host.hal.canbus import BusOpenError, open_bus, parse_bus_url, recv_each
 
 log = logging.getLogger(__name__)
 
@@ -141,13 +141,7 @@ class ReconnectingBus(can.BusABC):
         ``recv_batch`` when it has one, else its ``recv`` frame by frame); a receive error
         drops the connection (as :meth:`recv`) and returns what was read before it."""
         if self._filters is not None:
-            out: list[can.Message] = []
-            while len(out) < max_frames:
-                msg = self.recv(0.0)
-                if msg is None:
-                    break
-                out.append(msg)
-            return out
+            return recv_each(self, max_frames)
         inner = self._inner
         if inner is None:
             return []
@@ -161,11 +155,7 @@ class ReconnectingBus(can.BusABC):
             if batch is not None:
                 got = batch(max_frames)
             else:
-                while len(got) < max_frames:
-                    msg = inner.recv(0.0)
-                    if msg is None:
-                        break
-                    got.append(msg)
+                recv_each(inner, max_frames, got)  # what it read before an error is kept
         except (can.CanError, OSError, ValueError) as e:
             self._drop(f"receive failed: {e}")
         if got:

@@ -5,7 +5,8 @@ params, CRC-16 (poly 0x8005, init 0, little-endian) over header..params; ``FF FF
 is stuffed to ``FF FF FD FD``. Packets with a bad CRC, or cut short (a new header arrives, or
 nothing for ``INTER_BYTE_TIMEOUT_S``), are dropped by :class:`PacketParser` and counted in its
 ``stats``. The status error byte's alert bit is the host's definition
-(:data:`yor_host.hal.gripper.STATUS_ALERT`).
+(:data:`yor_host.hal.gripper.STATUS_ALERT`), and so are the CRC, the byte stuffing and the
+packet's layout (:mod:`yor_host.hal.gripper_packets`).
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import math
 from dataclasses import dataclass
 
 import yor_host.hal.gripper as g
+import yor_host.hal.gripper_packets as gp
 
-HEADER = b"\xff\xff\xfd\x00"
+HEADER = gp.HEADER
 BROADCAST_ID = 0xFE
 MAX_ID = 0xFC
 INST_PING = 0x01
@@ -47,61 +49,17 @@ INTER_BYTE_TIMEOUT_S = 0.02
 """An incomplete packet with no new byte for this long is dropped (counted as truncated)."""
 
 
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for i in range(256):
-        crc = i << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x8005) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return tuple(table)
-
-
-_CRC_TABLE = _crc_table()
-
-
-def crc16(data: bytes | bytearray) -> int:
-    """CRC-16 of Protocol 2.0: polynomial 0x8005, initial value 0, not reflected."""
-    crc = 0
-    for byte in data:
-        crc = ((crc << 8) ^ _CRC_TABLE[((crc >> 8) ^ byte) & 0xFF]) & 0xFFFF
-    return crc
-
-
-def stuff(body: bytes) -> bytes:
-    """Byte stuffing of instruction..params: after every ``FF FF FD`` insert an extra ``FD``."""
-    out = bytearray()
-    for byte in body:
-        out.append(byte)
-        if byte == 0xFD and len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF:
-            # The three bytes before this FD may themselves end in a stuffed FD: only a fresh
-            # FF FF FD (not FF FD FD) counts, which the check above already guarantees.
-            out.append(0xFD)
-    return bytes(out)
-
-
-def unstuff(body: bytes | bytearray) -> bytes:
-    """Undo ``stuff``: drop the ``FD`` that follows every ``FF FF FD``."""
-    out = bytearray()
-    i = 0
-    n = len(body)
-    while i < n:
-        byte = body[i]
-        out.append(byte)
-        i += 1
-        if (byte == 0xFD and len(out) >= 3 and out[-3] == 0xFF and out[-2] == 0xFF
-                and i < n and body[i] == 0xFD):
-            i += 1
-    return bytes(out)
+# The framing (CRC, byte stuffing, the packet) is the host driver's, one definition for both
+# ends; the host's is cross-checked byte for byte against dynamixel-sdk's
+# (tests/hal/test_gripper_packets.py).
+crc16 = gp.crc16
+stuff = gp.stuff
+unstuff = gp.unstuff
 
 
 def encode_packet(dxl_id: int, instruction: int, params: bytes = b"") -> bytes:
     """A whole packet: header, ID, stuffed length, instruction, stuffed params, CRC."""
-    body = stuff(bytes([instruction]) + bytes(params))
-    length = len(body) + 2
-    head = HEADER + bytes([dxl_id & 0xFF, length & 0xFF, (length >> 8) & 0xFF])
-    crc = crc16(head + body)
-    return head + body + bytes([crc & 0xFF, crc >> 8])
+    return gp.instruction_packet(dxl_id & 0xFF, instruction, bytes(params))
 
 
 def encode_status(dxl_id: int, error: int, data: bytes = b"") -> bytes:
