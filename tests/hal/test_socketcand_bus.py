@@ -460,6 +460,28 @@ def test_recv_batch_hands_out_the_frames_before_a_close_then_the_error(
         bus.shutdown()
 
 
+def test_a_drain_hands_over_at_most_its_bound_and_the_rest_next_time_in_order(
+        raw: RawServer) -> None:
+    """A flooded bus cannot hold a control loop: one drain takes at most ``max_frames``."""
+    from yor_host.hal.canbus import BusCounters, drain
+
+    bus = raw.client()
+    try:
+        assert bus.recv(timeout=1.0) is not None  # the greeting's frame
+        raw.write(b"".join(b"< frame %03X 1.0 01 >" % (n % 0x800) for n in range(300)))
+        got: list[int] = []
+        stats = BusCounters()
+        assert wait_for(lambda: select.select([bus._sock], [], [], 0)[0] != [])
+        time.sleep(0.05)  # the rest of the write on its way (loopback)
+        assert drain(bus, lambda m: got.append(m.arbitration_id), 100, stats) == 100
+        assert got == list(range(100))
+        assert wait_for(lambda: drain(bus, lambda m: got.append(m.arbitration_id), 100,
+                                      stats) == 0 and len(got) == 300)
+        assert got == list(range(300)) and stats.rx_frames == 300
+    finally:
+        bus.shutdown()
+
+
 def test_send_with_full_buffer_times_out_and_never_splits_a_line(raw: RawServer) -> None:
     bus = raw.client()
     try:

@@ -234,16 +234,17 @@ def drain(bus: can.BusABC, handle: Callable[[can.Message], object], max_frames: 
     batch = getattr(bus, "recv_batch", None)
     if batch is not None:  # the socketcand client and the runtime's bus: one call per drain
         while count < max_frames:
+            want = max_frames - count
             try:
-                msgs = batch(max_frames - count)
+                msgs = batch(want)
             except (can.CanError, OSError, ValueError) as exc:
                 error = str(exc)
-                break
-            if not msgs:
                 break
             count += len(msgs)
             for msg in msgs:
                 handle(msg)
+            if len(msgs) < want:
+                break  # it held no more (what arrives now is the next period's)
     else:
         while count < max_frames:
             try:
