@@ -224,38 +224,24 @@ def drain(bus: can.BusABC, handle: Callable[[can.Message], object], max_frames: 
     many were read (added to ``stats.rx_frames``).
 
     A bus with ``recv_batch(max_frames)`` (the socketcand client, the runtime's reconnecting
-    bus) hands over what it holds in one call per batch rather than one ``recv`` per frame.
+    bus) hands over what it holds in one call rather than one ``recv`` per frame.
     At most ``max_frames`` per call, so a flooded bus cannot starve a control loop. A receive
     error ends the call: counted in ``stats.rx_errors``, its text (after ``who``) in
     ``stats.last_error``.
     """
-    count = 0
     error = ""
-    batch = getattr(bus, "recv_batch", None)
-    if batch is not None:  # the socketcand client and the runtime's bus: one call per drain
-        while count < max_frames:
-            want = max_frames - count
-            try:
-                msgs = batch(want)
-            except (can.CanError, OSError, ValueError) as exc:
-                error = str(exc)
-                break
-            count += len(msgs)
-            for msg in msgs:
-                handle(msg)
-            if len(msgs) < want:
-                break  # it held no more (what arrives now is the next period's)
-    else:
-        while count < max_frames:
-            try:
-                msg = bus.recv(timeout=0.0)
-            except (can.CanError, OSError, ValueError) as exc:
-                error = str(exc)
-                break
-            if msg is None:
-                break
-            count += 1
-            handle(msg)
+    msgs: list[can.Message] = []
+    try:
+        batch = getattr(bus, "recv_batch", None)  # the socketcand client, the runtime's bus
+        if batch is not None:
+            msgs = batch(max_frames)
+        else:
+            recv_each(bus, max_frames, msgs)  # what it read before an error is in msgs
+    except (can.CanError, OSError, ValueError) as exc:
+        error = str(exc)
+    for msg in msgs:
+        handle(msg)
+    count = len(msgs)
     stats.rx_frames += count
     if error:
         stats.rx_errors += 1

@@ -400,11 +400,7 @@ class SocketcandBus(can.BusABC):
             while True:
                 if self._lost:
                     raise can.CanOperationError(self._lost)
-                if self._tx_pending and self._tx_lock.acquire(blocking=False):
-                    try:  # a line a send left half written (never waits for a sender)
-                        self._flush_pending(0.0)
-                    finally:
-                        self._tx_lock.release()
+                self._finish_pending_send()
                 try:
                     data = sock.recv(self._recv_chunk)
                 except BlockingIOError:
@@ -431,6 +427,15 @@ class SocketcandBus(can.BusABC):
                     return rx.popleft()
                 # part of a line only: the rest may be there already
 
+    def _finish_pending_send(self) -> None:
+        """A line a send left half written goes on now, without waiting (for room in the
+        buffer or for a sender holding the lock): a reader must not wait on the writer."""
+        if self._tx_pending and self._tx_lock.acquire(blocking=False):
+            try:
+                self._flush_pending(0.0)
+            finally:
+                self._tx_lock.release()
+
     def recv_batch(self, max_frames: int) -> list[can.Message]:
         """Every frame already waiting, at most ``max_frames``, never blocking: those parsed
         earlier first, then what the socket holds now (read until it has nothing more), so a
@@ -442,11 +447,7 @@ class SocketcandBus(can.BusABC):
         rx = self._rx
         with self._rx_lock:
             if len(rx) < max_frames and not self._lost:
-                if self._tx_pending and self._tx_lock.acquire(blocking=False):
-                    try:  # a line a send left half written (never waits for a sender)
-                        self._flush_pending(0.0)
-                    finally:
-                        self._tx_lock.release()
+                self._finish_pending_send()
                 sock, chunk, feed = self._sock, self._recv_chunk, self._parser.feed
                 while len(rx) < max_frames:
                     try:
