@@ -110,21 +110,30 @@ ArmKind = Literal["joint", "task", "hold", "park", "disable"]
 @dataclass(frozen=True)
 class ArmCommand:
     """An arm command: ``q`` for ``joint`` (rad, (6,)); ``pos`` (m, (3,)) and ``quat`` (wxyz, (4,))
-    for ``task``, relative to the top of the lift; ``hold``, ``park`` and ``disable`` carry none."""
+    for ``task``, relative to the top of the lift; ``hold``, ``park`` and ``disable`` carry none.
+
+    A ``task`` target may carry ``twist``: the velocity the target itself moves with (a target
+    streamed along a path, e.g. an EE held in the world while the base moves), (vx, vy, vz) m/s
+    and (wx, wy, wz) rad/s in the lift top's axes. The arm then reaches the target moving with
+    it (the joint velocity from the arm's Jacobian, a feed-forward) instead of coming to rest
+    at each one; empty: the target is at rest."""
 
     kind: ArmKind
     q: tuple[float, ...] = ()
     pos: tuple[float, ...] = ()
     quat: tuple[float, ...] = ()
+    twist: tuple[float, ...] = ()
 
     @staticmethod
     def joint(q: Sequence[float]) -> ArmCommand:
         return ArmCommand("joint", q=tuple(float(x) for x in q))
 
     @staticmethod
-    def task(pos: Sequence[float], quat_wxyz: Sequence[float]) -> ArmCommand:
+    def task(pos: Sequence[float], quat_wxyz: Sequence[float],
+             twist: Sequence[float] = ()) -> ArmCommand:
         return ArmCommand("task", pos=tuple(float(x) for x in pos),
-                          quat=tuple(float(x) for x in quat_wxyz))
+                          quat=tuple(float(x) for x in quat_wxyz),
+                          twist=tuple(float(x) for x in twist))
 
     @staticmethod
     def park() -> ArmCommand:

@@ -167,6 +167,95 @@ def test_moving_target_is_followed_by_a_brake_to_rest_inside_the_range():
     np.testing.assert_array_equal(tr.target, qs[-1])
 
 
+def _stream(horizon_s: float, seconds: float = 1.0, v: float = 0.3,
+            check: object = None) -> tuple[JointTrajectory, float]:
+    """A target moving at ``v`` rad/s on every joint, streamed every 1/120 s with its velocity
+    (as a world hold sends), the reference stepped at 200 Hz; the reference's largest distance
+    from the moving target over the last half (rad)."""
+    tr = JointTrajectory(DT, LIM)
+    q0 = LO + 0.3 * (HI - LO)
+    tr.reset(q0)
+    t, next_t, worst = 0.0, 0.0, 0.0
+    qd = np.full(6, v)
+    while t < seconds:
+        if t >= next_t - 1e-12:
+            tr.set_target(q0 + qd * t, qd, check_path=check, horizon_s=horizon_s)  # type: ignore[arg-type]
+            next_t += 1.0 / 120.0
+        t += DT
+        q, _qd, _qdd, _done = tr.step()
+        if t > seconds / 2:
+            worst = max(worst, float(np.max(np.abs(q - (q0 + qd * t)))))
+    return tr, worst
+
+
+def test_a_streamed_moving_target_is_ridden_on_not_trailed():
+    """A target at q(t) moving at qd, planned with a horizon, is reached where it will be after
+    the horizon: the reference then stays on it (here within 1e-4 rad). Planned to its present
+    position instead (no horizon), the time-optimal plan arrives after the target moved on and
+    trails it (here ~0.02 rad, a few mm at the EE)."""
+    _tr, on = _stream(0.05)
+    _tr, trailing = _stream(0.0)
+    assert on < 1e-4, on
+    assert trailing > 0.01, trailing
+
+
+def test_a_moving_target_whose_brake_would_leave_the_range_is_refused_and_the_plan_kept():
+    tr = JointTrajectory(DT, LIM)
+    q0 = HI - 0.05
+    tr.reset(q0)
+    with pytest.raises(TrajectoryError, match="overshoot its upper limit"):
+        tr.set_target(HI - 0.02, np.full(6, 0.5), horizon_s=0.05)
+    np.testing.assert_array_equal(tr.target, q0)
+
+
+def test_a_bad_horizon_is_refused():
+    tr = JointTrajectory(DT, LIM)
+    tr.reset((LO + HI) / 2)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(TrajectoryError, match="horizon_s"):
+            tr.set_target((LO + HI) / 2, np.full(6, 0.1), horizon_s=bad)
+
+
+def test_a_small_streamed_step_is_path_checked_at_its_end_and_a_long_move_everywhere():
+    """A segment no joint spans more than PATH_RESOLUTION_RAD of (a streamed target, the brake
+    after it) has every pose within the resolution of its end: one check. Ruckig 0.19 reports
+    a brake's extrema as including 0 rad, which would make every brake away from 0 look long."""
+    from yor_host.arm.trajectory import PATH_RESOLUTION_RAD
+
+    calls: list[np.ndarray] = []
+    counting = [False]
+
+    def check(q: np.ndarray) -> str:
+        if counting[0]:
+            calls.append(q)
+        return ""
+    tr, _ = _stream(0.05, seconds=0.5, v=0.3, check=check)  # on the target by now
+    counting[0] = True
+    q_now, qd_now, _ = tr.state()
+    for k in range(10):  # ten more streamed targets, one every two steps
+        tr.set_target(q_now + qd_now * 2 * DT * k, qd_now, check_path=check, horizon_s=0.05)
+        for _ in range(2):
+            tr.step()
+    assert len(calls) <= 10 * 3, len(calls)  # the join: 1; the brake from 0.3 rad/s: 2
+    calls.clear()
+    q_now = tr.state()[0]
+    tr = JointTrajectory(DT, LIM)
+    tr.reset(q_now)
+    tr.set_target(q_now + 0.5, check_path=check)  # a long move: sampled along the path
+    assert len(calls) >= 0.5 / PATH_RESOLUTION_RAD
+    steps = np.max(np.abs(np.diff(np.array([q_now, *calls]), axis=0)), axis=1)
+    assert np.all(steps <= PATH_RESOLUTION_RAD + 1e-9)
+
+
+def test_a_collision_at_a_small_step_s_end_refuses_it():
+    tr = JointTrajectory(DT, LIM)
+    q0 = (LO + HI) / 2
+    tr.reset(q0)
+    with pytest.raises(TrajectoryError, match="collide"):
+        tr.set_target(q0 + 0.001, check_path=lambda q: "arm in the table")
+    np.testing.assert_array_equal(tr.target, q0)  # the plan kept
+
+
 def test_reset_outside_the_range_holds_there_and_may_move_back_in():
     tr = JointTrajectory(DT, LIM)
     q0 = np.array([0.0, -0.002, -1.0, 0.0, 0.0, 0.0])  # J2 resting a hair below 0

@@ -121,3 +121,40 @@ def test_the_models_lift_top_is_above_the_base_by_the_lift_height() -> None:
     assert a[2] == pytest.approx(0.60)
     with pytest.raises(ModelError, match="lift_travel_m"):
         m.lift_top_in_base_m(0.9)
+
+
+twists = st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-1.0, 1.0))
+
+
+@given(poses, travels, twists, st.floats(-0.05, 0.05))
+def test_the_target_twist_is_the_rate_at_which_the_world_fixed_target_moves_in_the_lift_top(
+        start: tuple[float, float, float], travel: float, tw: tuple[float, float, float],
+        lift_rate: float) -> None:
+    """``twist`` against the target itself, differentiated: the base moved along its body twist
+    (exactly, SE(2) exponential) and the lift raised for a short dt."""
+    h = WorldHold(lift_top)
+    h.start(0.0, start, start, travel, EE_POS, EE_QUAT)
+    pos, quat = h.target_for(start, travel)
+    got = h.twist(pos, travel, tw, lift_rate)
+    dt = 1e-5
+    vx, vy, w = tw
+    if abs(w) > 1e-12:  # the body motion over dt: the SE(2) exponential
+        s, c = math.sin(w * dt), math.cos(w * dt)
+        dx, dy = (vx * s - vy * (1 - c)) / w, (vx * (1 - c) + vy * s) / w
+    else:
+        dx, dy = vx * dt, vy * dt
+    moved = SE2(*start).compose(SE2(dx, dy, w * dt))
+    pos2, quat2 = h.target_for((moved.x, moved.y, moved.theta), travel + lift_rate * dt)
+    assert np.asarray(got[:3]) == pytest.approx((pos2 - pos) / dt, abs=1e-4)
+    assert got[3:5] == (0.0, 0.0)
+    assert got[5] == pytest.approx(-w)
+    # the orientation turns about the lift top's z by -w dt
+    d = float(np.dot(quat, quat2))
+    assert 2 * math.acos(min(1.0, abs(d))) == pytest.approx(abs(w) * dt, abs=1e-7)
+
+
+def test_a_non_finite_base_twist_is_refused_naming_it() -> None:
+    h = WorldHold(lift_top)
+    h.start(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.1, EE_POS, EE_QUAT)
+    with pytest.raises(ValueError, match="base twist"):
+        h.twist(EE_POS, 0.1, (float("nan"), 0.0, 0.0))

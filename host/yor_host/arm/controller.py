@@ -19,13 +19,13 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from yor_host.arm.ik import ArmIK, IKError, IKResult, IKTarget
+from yor_host.arm.ik import TOL_POS_M, TOL_ROT_RAD, ArmIK, IKError, IKResult, IKTarget
 from yor_host.arm.stiffness import (
     StiffnessCommand,
     StiffnessGains,
@@ -40,6 +40,15 @@ from yor_host.core.errors import UnreachableError
 
 FloatArray = npt.NDArray[np.float64]
 GravityFn = Callable[[FloatArray, float], FloatArray]  # (q [rad] (6,), lift travel [m]) -> N*m
+
+
+# A moving target (one with a velocity) is joined over this horizon: long enough against the
+# streams' periods (120 Hz for a world hold, ~90 Hz for a headset) that a new target each period
+# replans smoothly, short enough that a reference behind the target catches up within a few
+# periods [project choice].
+MOVING_TARGET_HORIZON_S = 0.05
+# A streamed target's IK is solved to this fraction of the usual tolerances (1 mm, 0.5 deg).
+FINE_TOLERANCE = 0.1
 
 
 class Mode(enum.Enum):
@@ -156,27 +165,36 @@ class ArmController:
     def set_joint_target(self, q_target: npt.ArrayLike,
                          qd_target: npt.ArrayLike | None = None, *,
                          check_path: Callable[[FloatArray], str] | None = None) -> None:
-        """Plan to joint angles q_target [rad] (6,). Raises TrajectoryError (mode unchanged),
+        """Plan to joint angles q_target [rad] (6,). With ``qd_target`` [rad/s] (6,) the target is
+        a moving one (streamed along a path): the plan joins it over ``MOVING_TARGET_HORIZON_S``
+        (`JointTrajectory.set_target`'s ``horizon_s``). Raises TrajectoryError (mode unchanged),
         also when ``check_path`` finds a reason against a sample of the planned path."""
         # In HOLD the reference is reset to the measured pose; if the target is then refused the
         # mode stays HOLD and that reference is unused (the next accepted target resets again).
         self._start_state_for_plan()
         try:
-            self.traj.set_target(q_target, qd_target, check_path=check_path)
+            self.traj.set_target(q_target, qd_target, check_path=check_path,
+                                 horizon_s=MOVING_TARGET_HORIZON_S)
         except TrajectoryError as e:
             raise TrajectoryError(f"{self.arm} arm: {e}", e.joint) from e
         self.mode = Mode.TRACK
 
-    def solve_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike) -> IKResult:
-        """IK for an EE pose relative to the lift top; the plan's end (or the held pose) seeds it,
-        then `ik_seeds`. Raises UnreachableTargetError when no seed converges."""
+    def solve_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike, *,
+                          fine: bool = False) -> IKResult:
+        """IK for an EE pose relative to the lift top; the last target asked for (or the held
+        pose) seeds it, then `ik_seeds`. Raises UnreachableTargetError when no seed converges.
+
+        ``fine``: for a target streamed along a path (a few mm from the last), solved to a tenth
+        of the tolerances (`FINE_TOLERANCE`) so that the solutions follow the path instead of
+        standing still while the target is within the tolerance of the last solution and then
+        jumping; the usual tolerances still accept it when the tenth is not reached."""
         if self.ik is None:
             raise IKError(f"{self.arm} arm: no IK configured for task-space targets")
         target = IKTarget(np.asarray(pos, dtype=np.float64),
                           np.asarray(quat_wxyz, dtype=np.float64))
         seeds: list[FloatArray] = []
         if self.mode is Mode.TRACK:
-            seeds.append(self.traj.target)
+            seeds.append(self.traj.requested)  # not the brake's end after a moving target
         elif self._q_hold is not None:
             seeds.append(self._q_hold)
         if self._q_meas is not None:
@@ -185,8 +203,13 @@ class ArmController:
         if not seeds:
             raise IKError(f"{self.arm} arm: no seed for IK: step or hold first")
         best: IKResult | None = None
+        tol = ({"tol_pos": TOL_POS_M * FINE_TOLERANCE, "tol_rot_rad": TOL_ROT_RAD * FINE_TOLERANCE}
+               if fine else {})
         for seed in seeds:
-            r = self.ik.solve(target, seed, self.ik_max_iters)
+            r = self.ik.solve(target, seed, self.ik_max_iters, **tol)
+            if fine and not r.converged and r.pos_err_m <= TOL_POS_M and (
+                    r.rot_err_rad <= TOL_ROT_RAD):
+                r = replace(r, converged=True, reason="converged")
             if best is None or r.converged or (
                     not best.converged and r.pos_err_m < best.pos_err_m):
                 best = r
@@ -197,6 +220,17 @@ class ArmController:
         if not best.converged:
             raise UnreachableTargetError(self.arm, best)
         return best
+
+    def task_joint_velocity(self, q: npt.ArrayLike, twist: npt.ArrayLike) -> FloatArray:
+        """The joint velocities [rad/s] (6,) that move the EE with ``twist`` at ``q`` (a moving
+        task target's feed-forward; see `ArmIK.joint_velocity`), scaled down as a whole so that
+        no joint exceeds its velocity limit (the direction of the motion kept)."""
+        if self.ik is None:
+            raise IKError(f"{self.arm} arm: no IK configured for task-space targets")
+        qd = self.ik.joint_velocity(q, twist)
+        v_max = np.asarray(self.limits.v_max, dtype=np.float64)
+        over = float(np.max(np.abs(qd) / v_max))
+        return qd / over if over > 1.0 else qd
 
     def set_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike) -> IKResult:
         """IK once, then plan to the solution. Raises UnreachableTargetError or TrajectoryError;

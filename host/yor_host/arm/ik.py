@@ -300,6 +300,25 @@ class ArmIK:
         mujoco.mj_kinematics(self.model, d)
         return IKTarget(np.array(d.site_xpos[self._site]), self._site_quat(d))
 
+    def joint_velocity(self, q: npt.ArrayLike, twist: npt.ArrayLike,
+                       damping: float = 1e-3) -> FloatArray:
+        """Joint velocities [rad/s] (n,) giving the EE ``twist`` at ``q`` [rad] (n,): (vx, vy, vz)
+        m/s and (wx, wy, wz) rad/s in the lift top's axes, by damped least squares on the
+        site's Jacobian (``damping`` bounds the speeds near a singularity). No limit applied."""
+        qa = self._vec("q", q)
+        tw = np.asarray(twist, dtype=np.float64)
+        if tw.shape != (6,) or not np.all(np.isfinite(tw)):
+            raise IKError(f"twist must be finite with shape (6,). Got: {tw!r}")
+        m, d = self.model, self._conf.data
+        d.qpos[:] = qa
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        jac = np.empty((6, m.nv))
+        mujoco.mj_jacSite(m, d, jac[:3], jac[3:], self._site)
+        jj = jac @ jac.T + (damping * damping) * np.eye(6)
+        out: FloatArray = jac.T @ np.linalg.solve(jj, tw)
+        return out
+
     def _site_quat(self, d: mujoco.MjData) -> FloatArray:
         out = np.zeros(4)
         mujoco.mju_mat2Quat(out, d.site_xmat[self._site])

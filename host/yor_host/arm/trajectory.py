@@ -30,6 +30,10 @@ from yor_host.core.errors import RefusedError
 FloatArray = npt.NDArray[np.float64]
 
 _RAD_TO_DEG: Final[float] = 180.0 / math.pi
+# Speed samples per segment for the path check's spacing (see _peak_speed).
+_SPEED_SAMPLES: Final[int] = 16
+# Re-aims at a moving target when its join takes longer than planned (see set_target).
+_JOIN_ITERATIONS: Final[int] = 4
 # Slack on the range check [rad]: Ruckig's profiles carry rounding (up to ~1e-9 rad seen when
 # re-planning onto a target on a limit); such a target must not be refused because of it, and the
 # references may pass a limit by that much (the supervisor's limiter clamps exactly).
@@ -66,6 +70,7 @@ class JointTrajectory:
         self._q_min = np.array(self.limits.q_min)
         self._q_max = np.array(self.limits.q_max)
         self._v_max = np.array(self.limits.v_max)
+        self._a_max = np.array(self.limits.a_max)
         self._otg = ruckig.Ruckig(n)  # used for `calculate` only: the trajectory is sampled below
         self._inp = ruckig.InputParameter(n)
         self._inp.max_velocity = list(self.limits.v_max)
@@ -85,6 +90,7 @@ class JointTrajectory:
         self._segments: list[ruckig.Trajectory] = []
         self._t = 0.0  # time into self._segments[0] [s]
         self._target: FloatArray = np.zeros(n)
+        self._requested: FloatArray = np.zeros(n)
         self._initialised = False
 
     # -- state -------------------------------------------------------------------------------
@@ -98,6 +104,13 @@ class JointTrajectory:
     def target(self) -> FloatArray:
         """The position the references end at [rad], shape (n,)."""
         return self._target.copy()
+
+    @property
+    def requested(self) -> FloatArray:
+        """The last target asked for [rad], shape (n,): where the references end for a target at
+        rest; for a moving one, where it was when asked (the references run on past it, then
+        brake)."""
+        return self._requested.copy()
 
     def state(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The current reference (q_ref [rad], qd_ref [rad/s], qdd_ref [rad/s^2]), copies."""
@@ -122,6 +135,7 @@ class JointTrajectory:
         q = self._vec("q_now", q_now)
         self._q, self._qd, self._qdd = q, np.zeros(self.n), np.zeros(self.n)
         self._target = q.copy()
+        self._requested = q.copy()
         self._segments = []
         self._t = 0.0
         self._initialised = True
@@ -144,7 +158,8 @@ class JointTrajectory:
         return q
 
     def set_target(self, q_target: npt.ArrayLike, qd_target: npt.ArrayLike | None = None, *,
-                   check_path: Callable[[FloatArray], str] | None = None) -> None:
+                   check_path: Callable[[FloatArray], str] | None = None,
+                   horizon_s: float = 0.0) -> None:
         """Plan from the current reference state to q_target [rad] with velocity qd_target [rad/s].
 
         qd_target defaults to zero (arrive at rest). Raises TrajectoryError, keeping the current
@@ -153,11 +168,22 @@ class JointTrajectory:
         ``check_path``, the planned path is sampled so that no joint moves more than
         ``PATH_RESOLUTION_RAD`` between samples (the end included), and a sample for which
         ``check_path(q)`` returns a reason (a collision) refuses the target the same way.
+
+        ``horizon_s`` > 0 with a ``qd_target``: the target is a moving one, at q_target now and
+        moving at qd_target (a target streamed along a path). The plan then reaches where it
+        will be ``horizon_s`` from now, ``q_target + qd_target * horizon_s``, at that velocity and
+        in no less than ``horizon_s`` (Ruckig's minimum duration), so a reference already on the
+        moving target stays on it instead of trailing behind it (a time-optimal plan to the
+        target's present position arrives after the target has moved on). A join that needs
+        longer aims at where the target will be by then. Where that point is outside the
+        range, the plan is to q_target itself.
         """
         if not self._initialised:
             raise TrajectoryError("reset(q_measured) must be called before set_target")
-        q_t = self.check_target(q_target)
+        q_t = q_asked = self.check_target(q_target)
         qd_t = np.zeros(self.n) if qd_target is None else self._vec("qd_target", qd_target)
+        if not (math.isfinite(horizon_s) and horizon_s >= 0.0):
+            raise TrajectoryError(f"horizon_s = {horizon_s} s must be finite and >= 0")
         for j in range(self.n):
             if abs(qd_t[j]) > self._v_max[j]:
                 raise TrajectoryError(
@@ -169,10 +195,30 @@ class JointTrajectory:
         inp.current_position = self._q.tolist()
         inp.current_velocity = self._qd.tolist()
         inp.current_acceleration = self._qdd.tolist()
-        inp.target_position = q_t.tolist()
         inp.target_velocity = qd_t.tolist()
         inp.target_acceleration = [0.0] * self.n
-        segments = [self._calculate(inp)]
+        segments: list[ruckig.Trajectory] = []
+        if horizon_s > 0.0 and np.any(qd_t != 0.0):
+            # Where the moving target will be after T, reached at T (T >= the horizon). When a
+            # joint cannot make it in T (a joint behind the target), Ruckig's synchronised plan
+            # takes its next feasible duration (measured: 0.31 s for a 50 ms horizon), by which
+            # time the target has moved on: aim again at where it will be then (converges in a
+            # step or two: the joints on the target move at its velocity whatever T).
+            t_join = horizon_s
+            for _ in range(_JOIN_ITERATIONS):
+                ahead = q_asked + qd_t * t_join
+                if not np.all((ahead >= self._q_min) & (ahead <= self._q_max)):
+                    break  # past a limit: the plan to q_target itself stands
+                inp.target_position = ahead.tolist()
+                inp.minimum_duration = t_join
+                segments, q_t = [self._calculate(inp)], ahead
+                if segments[0].duration <= t_join * (1.0 + 1e-6) + 1e-9:
+                    break
+                t_join = segments[0].duration
+        if not segments:
+            inp.target_position = q_t.tolist()
+            inp.minimum_duration = None
+            segments = [self._calculate(inp)]
         if np.any(qd_t != 0.0):
             b = self._brake_inp
             b.current_position = q_t.tolist()
@@ -184,6 +230,7 @@ class JointTrajectory:
             self._check_path(segments, check_path)
         self._segments = segments
         self._t = 0.0
+        self._requested = q_asked
         if len(segments) == 2:
             end, _, _ = segments[1].at_time(segments[1].duration)
             self._target = np.array(end)
@@ -199,21 +246,56 @@ class JointTrajectory:
 
     def _check_path(self, segments: list[ruckig.Trajectory],
                     check: Callable[[FloatArray], str]) -> None:
-        # Sample spacing: no joint faster than its v_max, so h * v_max bounds every step.
-        h = PATH_RESOLUTION_RAD / float(np.max(self._v_max))
+        # Samples such that every pose on the path is within PATH_RESOLUTION_RAD (each joint)
+        # of a checked one: in general, spaced by the resolution over a bound on the joints'
+        # speed over the segment (_peak_speed; v_max at most).
+        # The brake after a moving target (velocity interface, from a velocity at zero
+        # acceleration to rest): every joint's speed only falls, so its speed at the start bounds
+        # it. A segment no joint spans more than twice the resolution of (Ruckig's exact
+        # extrema: a streamed target a few mm from the last) has every pose within the
+        # resolution of the middle of that box, so that one pose is checked. Both keep the
+        # guarantee; they spare a short or slow motion ~30 checks.
         elapsed = 0.0
-        for seg in segments:
-            n = max(1, math.ceil(seg.duration / h))
+        for i, seg in enumerate(segments):
+            if i > 0:  # the brake (Ruckig 0.19's extrema of a brake always include 0 rad)
+                v0 = float(np.max(np.abs(np.asarray(seg.at_time(0.0)[1]))))
+                n = max(1, math.ceil(seg.duration * v0 / PATH_RESOLUTION_RAD))
+            else:
+                ext = seg.position_extrema
+                if max(e.max - e.min for e in ext) <= 2.0 * PATH_RESOLUTION_RAD:
+                    mid = np.array([(e.max + e.min) / 2.0 for e in ext])
+                    self._refuse_if(check, mid, f"near the start of the motion (within "
+                                                f"{PATH_RESOLUTION_RAD} rad of every pose on it)")
+                    elapsed += seg.duration
+                    continue
+                n = max(1, math.ceil(seg.duration * self._peak_speed(seg)
+                                     / PATH_RESOLUTION_RAD))
             for k in range(1, n + 1):
                 t = seg.duration * k / n
                 q, _, _ = seg.at_time(t)
-                why = check(np.asarray(q, dtype=np.float64))
-                if why:
-                    raise TrajectoryError(
-                        f"the path to this target would collide {elapsed + t:.2f} s into the "
-                        f"motion, at q = [{', '.join(f'{v:.3f}' for v in q)}] rad: {why} "
-                        f"(checked every {PATH_RESOLUTION_RAD} rad): target refused")
+                self._refuse_if(check, np.asarray(q, dtype=np.float64),
+                                f"{elapsed + t:.2f} s into the motion")
             elapsed += seg.duration
+
+    def _peak_speed(self, seg: ruckig.Trajectory) -> float:
+        """A bound on every joint's speed over a segment [rad/s]: its speed sampled at
+        ``_SPEED_SAMPLES`` + 1 instants dt apart, plus a_max * dt / 2 (no joint can exceed its
+        sampled speeds by more between two samples), and never above v_max."""
+        dt = seg.duration / _SPEED_SAMPLES
+        peak = np.zeros(self.n)
+        for k in range(_SPEED_SAMPLES + 1):
+            peak = np.maximum(peak, np.abs(np.asarray(seg.at_time(k * dt)[1])))
+        bound = np.minimum(peak + self._a_max * (dt / 2.0), self._v_max)
+        return float(np.max(bound))
+
+    @staticmethod
+    def _refuse_if(check: Callable[[FloatArray], str], q: FloatArray, where: str) -> None:
+        why = check(q)
+        if why:
+            raise TrajectoryError(
+                f"the path to this target would collide {where}, at q = "
+                f"[{', '.join(f'{v:.3f}' for v in q)}] rad: {why} (checked every "
+                f"{PATH_RESOLUTION_RAD} rad): target refused")
 
     def _check_extrema(self, segments: list[ruckig.Trajectory]) -> None:
         # A reference found outside the range (after a reset there) may stay where it is, never

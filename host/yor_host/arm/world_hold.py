@@ -22,7 +22,17 @@ base's motion enters through the odometry (smooth, no lag):
     world_T_base_used = smoothed(world_T_odom) . odom_T_base
 
 Where there is no odometry (no base) pass the same pose for both: the whole pose is then
-smoothed, as the paper's target. The lift top's axes are the base's (yor_host.arm.model):
+smoothed, as the paper's target.
+
+The target moves while the base and the lift do; ``twist`` gives its velocity relative to the
+lift top (from the measured base velocity and lift rate), which the arm follows as a
+feed-forward instead of coming to rest at each target. A point fixed in the world, at ``p`` in
+the lift top's frame whose origin sits at ``r`` in the base (axes the base's), with the base's
+body velocity (vx, vy) and yaw rate w and the lift rising at h':
+
+    p' = -(vx, vy, 0) - w z x (r + p) - (0, 0, h'),    its orientation turning at -w z.
+
+The lift top's axes are the base's (yor_host.arm.model):
 base_T_lift is a translation, ``lift_top_in_base_m(travel)``.
 
 Pure: explicit time (``step(now, ...)``), no devices; numpy.
@@ -147,6 +157,22 @@ class WorldHold:
                       wrap_angle(sth + ar * wrap_angle(cth - sth)))
         used = SE2(*self._corr).compose(SE2(*odom_pose))
         return self.target_for((used.x, used.y, used.theta), travel)
+
+    def twist(self, pos: npt.ArrayLike, travel: float, base_twist: tuple[float, float, float],
+              lift_rate_mps: float = 0.0) -> tuple[float, ...]:
+        """The velocity of a world-fixed target at ``pos`` (m, the lift top's frame) relative to
+        the lift top: (vx, vy, vz) m/s, (wx, wy, wz) rad/s in its axes (module docstring), with
+        the base moving at ``base_twist`` (vx, vy m/s, yaw rate rad/s; the base's frame) and the
+        lift rising at ``lift_rate_mps``."""
+        vx, vy, w = base_twist
+        for v in (vx, vy, w, lift_rate_mps, travel):
+            if not math.isfinite(v):
+                raise ValueError(f"world hold: base twist {base_twist} / lift rate "
+                                 f"{lift_rate_mps} / travel {travel} not finite")
+        r = np.asarray(self.lift_top_in_base_m(travel), dtype=np.float64)
+        p = np.asarray(pos, dtype=np.float64)
+        px, py = float(p[0] + r[0]), float(p[1] + r[1])
+        return (-vx + w * py, -vy - w * px, -lift_rate_mps, 0.0, 0.0, -w)
 
     def stop(self) -> None:
         self.world_ee = self._corr = self._last = None

@@ -11,6 +11,7 @@ stop, so it holds where it is.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -99,6 +100,28 @@ class WorldHolds:
             rt.nav_lock.release()
         return (p.x, p.y, p.theta), (o.x, o.y, o.theta)
 
+    def motion(self, now: float) -> tuple[tuple[float, float, float], float]:
+        """The base's measured body velocity (vx, vy m/s, yaw rate rad/s; from its modules'
+        states) and the lift's measured rate (m/s, + up), zero where not measured (no base or
+        lift, a stale lift, a non-finite reading): what moves a world-fixed target relative to
+        the lift top. Call under the runtime's lock."""
+        w = self.rt.wiring
+        twist = (0.0, 0.0, 0.0)
+        drv: Any = w.base_driver
+        states = drv.module_states() if drv is not None else None
+        if states is not None:
+            s = drv.kinematics.to_chassis_speeds(states)
+            v = (float(s.vx_mps), float(s.vy_mps), float(s.omega_radps))
+            if all(math.isfinite(x) for x in v):
+                twist = v
+        rate = 0.0
+        lift = w.lift_driver
+        tel = lift.telemetry if lift is not None else None
+        if tel is not None and tel.homed and not lift.is_stale(now):  # type: ignore[union-attr]
+            r = float(tel.velocity_mps)
+            rate = r if math.isfinite(r) else 0.0
+        return twist, rate
+
     def step(self, _t: float) -> None:
         """The hold loop's step: every held arm's target, under the runtime's lock."""
         rt = self.rt
@@ -108,6 +131,7 @@ class WorldHolds:
         if pose is None:
             return
         with rt.locked() as now:
+            base_twist, lift_rate = self.motion(now)
             for side, (h, source) in list(self._holds.items()):
                 name = f"arm_{side}"
                 sub = rt.wiring.arms[side]
@@ -115,9 +139,11 @@ class WorldHolds:
                 why = "" if state is State.ENABLED else f"the arm is {state.value}"
                 if not why:
                     try:
-                        pos, quat = h.step(now, pose[0], pose[1], float(sub.lift_travel_m()))
+                        travel = float(sub.lift_travel_m())
+                        pos, quat = h.step(now, pose[0], pose[1], travel)
+                        twist = h.twist(pos, travel, base_twist, lift_rate)
                         rt.supervisor.submit(source, name, ArmCommand.task(
-                            pos.tolist(), quat.tolist()), now)
+                            pos.tolist(), quat.tolist(), twist), now)
                     except (YorError, ValueError) as e:
                         why = f"target refused: {e}"
                 if why:

@@ -44,6 +44,11 @@ from yor_host.safety.limits import command_number
 from yor_host.safety.supervisor import State, Supervisor, SupervisorError
 
 MOVING_RADPS = 0.05
+# A task target's twist (the velocity the target moves with: a feed-forward, its joint velocity
+# scaled into the joints' limits) is refused beyond these [project choice: about the PiPER's
+# joint speed limit at its reach, so a finite typo is refused, not clamped into motion].
+TWIST_LINEAR_MAX_MPS = 1.5
+TWIST_ANGULAR_MAX_RADPS = 3.0
 # The frames a feedback sample stands for: joint angles and motor speeds (what the law uses).
 _STAMP_IDS = (*GROUPS["joints"], *GROUPS["high_speed"])
 
@@ -64,10 +69,15 @@ class ArmControl(Protocol):
     @property
     def trajectory_done(self) -> bool: ...
 
-    def solve_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike) -> _TaskSolution: ...
+    def solve_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike, *,
+                          fine: bool = False) -> _TaskSolution: ...
 
-    def set_joint_target(self, q_target: npt.ArrayLike, *,
-                         check_path: Callable[[np.ndarray], str] | None = None) -> None: ...
+    def set_joint_target(self, q_target: npt.ArrayLike, qd_target: npt.ArrayLike | None = None,
+                         *, check_path: Callable[[np.ndarray], str] | None = None) -> None: ...
+
+    def task_joint_velocity(self, q: npt.ArrayLike, twist: npt.ArrayLike) -> npt.ArrayLike:
+        """The joint velocities moving the EE with ``twist`` at ``q``, within the limits."""
+        ...
 
     def hold(self, now_s: float, q: npt.ArrayLike, qd: npt.ArrayLike,
              lift_travel_m: float) -> MitCommand: ...
@@ -159,8 +169,10 @@ class ArmSubsystem:
                                    "pos must be (3,) m and quat (4,) wxyz")
             for nm, v in [*(("pos", x) for x in command.pos), *(("quat", x) for x in command.quat)]:
                 command_number(self.name, nm, v)
+            self._check_twist(command.twist)
             try:
-                res = self.controller.solve_task_target(command.pos, command.quat)
+                res = self.controller.solve_task_target(command.pos, command.quat,
+                                                        fine=bool(command.twist))
             except UnreachableError as e:
                 raise CommandError(self.name, "target", command.pos,
                                    f"not reachable: IK residual {e.pos_err_m * 1000:.1f} mm / "
@@ -177,6 +189,23 @@ class ArmSubsystem:
         self._solved[self._key(command)] = q
         if len(self._solved) > 64:
             self._solved.pop(next(iter(self._solved)))
+
+    def _check_twist(self, twist: tuple[float, ...]) -> None:
+        if not twist:
+            return
+        if len(twist) != 6:
+            raise CommandError(self.name, "twist", twist, "must be (6,): (vx, vy, vz) m/s and "
+                                                          "(wx, wy, wz) rad/s, or empty")
+        for i, v in enumerate(twist):
+            command_number(self.name, f"twist[{i}]", v)
+        lin = math.hypot(*twist[:3])
+        ang = math.hypot(*twist[3:])
+        if lin > TWIST_LINEAR_MAX_MPS:
+            raise CommandError(self.name, "twist (linear)", round(lin, 4),
+                               f"above {TWIST_LINEAR_MAX_MPS} m/s")
+        if ang > TWIST_ANGULAR_MAX_RADPS:
+            raise CommandError(self.name, "twist (angular)", round(ang, 4),
+                               f"above {TWIST_ANGULAR_MAX_RADPS} rad/s")
 
     def _key(self, command: ArmCommand) -> tuple[ArmCommand, int]:
         return command, round(float(self.lift_travel_m()) * 1000.0)
@@ -321,8 +350,12 @@ class ArmSubsystem:
                 if target is None:  # not checked through submit() (or the lift moved): now
                     self.check(command)
                     target = self._solved[self._key(command)]
+                # A moving target: reached moving with it (its twist as joint velocities).
+                qd_t = (self.controller.task_joint_velocity(target, command.twist)
+                        if command.kind == "task" and command.twist else None)
                 try:
-                    self.controller.set_joint_target(target, check_path=self._path_check(q))
+                    self.controller.set_joint_target(target, qd_t,
+                                                     check_path=self._path_check(q))
                 except RefusedError as e:
                     changes.append(Change("target", float("nan"), float("nan"), str(e)))
                     mit = self.controller.hold(now_s, q, qd, self.lift_travel_m())

@@ -1,0 +1,88 @@
+"""A task target that moves (streamed with its twist, as a world hold sends it) is followed on
+the emulated PiPER with the joint velocity as a feed-forward, closer than the same stream sent
+as targets at rest; a bad twist is refused naming the field and the limit, and nothing moves.
+Lock-step: the emulated PiPERs in MuJoCo, the robot's wiring and supervisor."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from hil_sim.arms_demo import ArmsSim
+from yor_host.commands import ArmCommand, Source
+from yor_host.core.errors import CommandError
+from yor_host.safety.arm import TWIST_ANGULAR_MAX_RADPS, TWIST_LINEAR_MAX_MPS
+
+Q_HOME = (0.0, 1.2, -1.0, 0.0, 0.3, 0.0)  # in free space, clear of the table (the lift is low)
+SPEED_MPS = 0.08  # the hold demo's sideways base speed
+STREAM_HZ = 120.0  # the world hold's rate
+
+
+@pytest.fixture(scope="module")
+def sim() -> Iterator[ArmsSim]:
+    s = ArmsSim()
+    s.bring_up()
+    yield s
+    s.close()
+
+
+def _home_pose(sim: ArmsSim) -> tuple[np.ndarray, list[float]]:
+    pos, quat = sim.model.ee_pose("left", np.array(Q_HOME), sim.world.lift_travel_m)
+    return np.asarray(pos), [float(v) for v in quat]
+
+
+def _home(sim: ArmsSim) -> None:
+    cmd = {"left": ArmCommand.joint(Q_HOME)}
+    for _ in range(round(4.0 / sim.period)):
+        sim.tick(cmd)
+
+
+def _stream(sim: ArmsSim, with_twist: bool, seconds: float = 1.5) -> float:
+    """The EE target sliding along +y at SPEED_MPS from HOME (new target at STREAM_HZ); the true
+    EE's largest distance from where the target is, over the last half (m)."""
+    _home(sim)
+    home, quat = _home_pose(sim)
+    twist = (0.0, SPEED_MPS, 0.0, 0.0, 0.0, 0.0) if with_twist else ()
+    t0, worst, next_t = sim.t, 0.0, sim.t
+    cmd = None
+    while sim.t - t0 < seconds:
+        if sim.t >= next_t - 1e-9:
+            pos = home + np.array([0.0, SPEED_MPS * (sim.t - t0), 0.0])
+            cmd = ArmCommand.task(pos.tolist(), quat, twist)
+            next_t += 1.0 / STREAM_HZ
+        sim.tick({"left": cmd} if cmd is not None else None)
+        if sim.t - t0 > seconds / 2:
+            want = home + np.array([0.0, SPEED_MPS * (sim.t - t0), 0.0])
+            worst = max(worst, float(np.linalg.norm(sim.ee_true("left")[0] - want)))
+    return worst
+
+
+def test_a_target_streamed_with_its_twist_is_followed_not_trailed(sim: ArmsSim) -> None:
+    trailing = _stream(sim, with_twist=False)
+    following = _stream(sim, with_twist=True)
+    assert following < 0.003, following  # within 3 mm at 8 cm/s
+    assert trailing > 2 * following, (trailing, following)
+
+
+@pytest.mark.parametrize(("twist", "field", "limit"), [
+    ((math.nan, 0.0, 0.0, 0.0, 0.0, 0.0), "twist[0]", "finite"),
+    ((0.0, 0.0, math.inf, 0.0, 0.0, 0.0), "twist[2]", "finite"),
+    ((0.0, 0.0, 0.0), "twist", "(6,)"),
+    ((1.2, 1.2, 0.0, 0.0, 0.0, 0.0), "twist (linear)", f"{TWIST_LINEAR_MAX_MPS} m/s"),
+    ((0.0, 0.0, 0.0, 0.0, 0.0, -4.0), "twist (angular)", f"{TWIST_ANGULAR_MAX_RADPS} rad/s"),
+])
+def test_a_bad_twist_is_refused_naming_the_field_and_the_limit_and_nothing_moves(
+        sim: ArmsSim, twist: tuple[float, ...], field: str, limit: str) -> None:
+    _home(sim)
+    q_before = sim.world.q("left").copy()
+    home, quat = _home_pose(sim)
+    target = (home + np.array([0.0, 0.05, 0.0])).tolist()
+    with pytest.raises(CommandError) as e:
+        sim.sup.submit(Source.TELEOP, "arm_left", ArmCommand.task(target, quat, twist), sim.t)
+    assert field in str(e.value) and limit in str(e.value), str(e.value)
+    for _ in range(40):
+        sim.tick()
+    assert np.max(np.abs(sim.world.q("left") - q_before)) < 2e-3
