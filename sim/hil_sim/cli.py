@@ -32,6 +32,12 @@ from yor_host.cli.common import (
 )
 from yor_host.core.resources import package_path
 
+# `yor sim`'s grippers' bus thread waits at most this long for a packet (hil_sim.dynamixel: a
+# packet wakes it at once; the physics still steps every millisecond): a quiet bus costs 200
+# wakes a second instead of 1000, and the Bus Watchdog (in units of 20 ms) is looked at every
+# 5 ms.
+DXL_POLL_S = 0.005
+
 
 # -- yor demo lift|base|tally|avoid|arms, yor map ----------------------------------------------
 def cmd_demo_lift(args: argparse.Namespace) -> int:
@@ -371,7 +377,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     feed: SensorFeed | None = None
     try:
         with pico, SocketcandServer(buses=served) as server, \
-                EmulatedDynamixelBus(jaw_servos(arms.world, ids)) as grippers:
+                EmulatedDynamixelBus(jaw_servos(arms.world, ids),
+                                     poll_s=DXL_POLL_S) as grippers:
             # The base on a thread of its own (its status frames keep their rates when the
             # arms' 1 kHz physics falls behind real time on a loaded machine); the world
             # follows its plant's pose.

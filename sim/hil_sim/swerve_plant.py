@@ -376,6 +376,9 @@ class SwervePlant:
         self._bus_v = self.params.battery_open_circuit_v
         self._cmd = [0.0] * (2 * N_MODULES)
         self._time_s = 0.0
+        self._fixed: tuple[float | None, ...] | None = None  # see step()
+        self._version = getattr(self, "_version", 0) + 1  # +1 per substep run, and here
+        self._readings: tuple[int, tuple[ModuleReading, ...]] | None = None
 
     @staticmethod
     def _finite(value: float, name: str) -> float:
@@ -413,8 +416,24 @@ class SwervePlant:
         n = max(1, math.ceil(dt / self.params.max_substep_s - 1e-9))
         h = dt / n
         for _ in range(n):
+            # A base at rest (no current, every speed exactly zero, at ambient temperature)
+            # is a fixed point of the substep: once a substep has left every state variable
+            # equal to what it was, the same substep (same h, parameters and voltages) from the same
+            # state would again, so it is skipped until something differs (the state and the
+            # outputs stay those of stepping it, up to the sign of a zero).
+            key = (h, self.params, *self._cmd, *self._state())
+            if key == self._fixed:
+                continue
             self._substep(h)
+            self._version += 1
+            self._fixed = key if key[len(self._cmd) + 2:] == self._state() else None
         self._time_s += dt
+
+    def _state(self) -> tuple[float | None, ...]:
+        """Every variable a substep reads or writes, but the parameters and the voltages."""
+        return (self._bus_v, self._x, self._y, self._yaw, *self._q, *self._w, *self._wheel_angle,
+                *self._theta, *self._w_az, *self._i, *self._u_applied, *self._temp,
+                *self._slip_speed, *self._slip_power, *self._slip_energy, *self._lam)
 
     # -- physics ----------------------------------------------------------------------------
 
@@ -609,7 +628,15 @@ class SwervePlant:
     # -- outputs ----------------------------------------------------------------------------
 
     def module_readings(self) -> tuple[ModuleReading, ...]:
-        """Sensor readings of the four modules, FL, FR, RR, RL."""
+        """Sensor readings of the four modules, FL, FR, RR, RL (the same tuple again while no
+        substep has run: a base at rest, see step())."""
+        if self._readings is not None and self._readings[0] == self._version:
+            return self._readings[1]
+        out = self._module_readings()
+        self._readings = (self._version, out)
+        return out
+
+    def _module_readings(self) -> tuple[ModuleReading, ...]:
         nm = N_MODULES
         p = self.params
         sgn, g, g_az = self._sgn_az, self._g, self._g_az

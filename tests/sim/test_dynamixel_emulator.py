@@ -533,3 +533,35 @@ def test_bus_watchdog_range_and_broadcast_feeding(bus: emu.EmulatedDynamixelBus,
         time.sleep(0.01)
     assert bus.servo(1).watchdog_fired_s is None
     assert bus.servo(3).watchdog_fired_s is not None  # named by none of them
+
+
+def test_a_long_poll_still_answers_at_once_and_steps_the_physics_every_tick() -> None:
+    """``poll_s`` only bounds the thread's wait on a quiet bus: a packet wakes it at once (a
+    ping answered well within one poll), and the servos' physics still runs in ``tick_s``
+    steps over the time that passed; a poll longer than one wake may step is refused."""
+    with pytest.raises(ValueError, match="poll_s"):
+        emu.EmulatedDynamixelBus({1: "XM430-W350"}, poll_s=1.0)
+    with emu.EmulatedDynamixelBus({1: "XM430-W350"}, poll_s=0.2) as b:
+        handler = dxl.PortHandler(b.port)
+        assert handler.setBaudRate(57600)
+        try:
+            time.sleep(0.3)
+            steps = []
+            servo = b.servos[1]
+            inner = servo.step
+
+            def counted(dt: float) -> None:
+                steps.append(dt)
+                inner(dt)
+            servo.step = counted  # type: ignore[method-assign]
+            t0 = time.monotonic()
+            _model, result, error = PH.ping(handler, 1)
+            took = time.monotonic() - t0
+            ok(result, error)
+            assert took < 0.1, took  # not a 0.2 s poll
+            time.sleep(0.5)  # quiet: the wakes are the poll's
+            PH.ping(handler, 1)
+            assert steps and max(steps) <= b.tick_s + 1e-9  # 1 ms steps, however long the wait
+            assert sum(steps) > 0.45  # the time that passed, stepped
+        finally:
+            handler.closePort()

@@ -424,3 +424,56 @@ def test_the_worst_case_keeps_the_clock_and_stays_finite_at_every_step_size(
         assert state_is_finite(plant)
     with capsys.disabled():
         print("\nswerve plant " + "; ".join(lines))
+
+
+# -- a base at rest is not recomputed --------------------------------------------------------
+def _stepped_through(plant: SwervePlant, seconds: float, dt: float = 0.001) -> None:
+    """Every substep run, as step() would without skipping a fixed point (the reference)."""
+    for _ in range(round(seconds / dt)):
+        n = max(1, math.ceil(dt / plant.params.max_substep_s - 1e-9))
+        for _ in range(n):
+            plant._substep(dt / n)
+        plant._version += 1
+        plant._time_s += dt
+
+
+def test_a_base_at_rest_skips_its_substeps_and_reads_exactly_as_if_stepped() -> None:
+    """At rest (as `yor sim` idles before a runtime attaches), after an identical substep the
+    plant skips the rest (one substep in 2 s); the readings and the pose stay those of a plant
+    stepped through every substep, at rest, through a drive (the voltages change: it moves at
+    once), a coast and a brake (after a motion the speeds decay towards zero without reaching
+    it exactly: every substep runs again)."""
+    fast, ref = SwervePlant(seed=3), SwervePlant(seed=3)
+    runs = [0]
+    inner = fast._substep
+
+    def counted(h: float) -> None:
+        runs[0] += 1
+        inner(h)
+    fast._substep = counted  # type: ignore[method-assign]
+    for p in (fast, ref):
+        p.reset((0.2, -0.1, 0.3))
+    phases = [([0.0] * 4, [0.0] * 4, 2.0), ([3.0, 3.0, 3.0, 3.0], [0.0] * 4, 0.5),
+              ([None] * 4, [None] * 4, 1.5), ([0.0] * 4, [0.0] * 4, 2.0)]
+    counts = []
+    for drive, az, secs in phases:
+        runs[0] = 0
+        for p in (fast, ref):
+            p.set_voltages(drive, az)
+        run(fast, secs, 0.001)
+        _stepped_through(ref, secs)
+        assert fast.module_readings() == ref.module_readings()
+        assert fast.pose == ref.pose
+        counts.append(runs[0])
+    assert counts[0] == 1, counts  # at rest from the start: one substep, then none
+    assert counts[1] >= 0.5 / fast.params.max_substep_s - 1, counts  # moving: every substep
+
+
+def test_a_changed_parameter_ends_the_skip() -> None:
+    p = SwervePlant(seed=0)
+    run(p, 0.1, 0.001)
+    v0 = p.bus_voltage_v
+    p.params = dataclasses.replace(p.params, battery_open_circuit_v=p.params.battery_open_circuit_v
+                                   - 2.0)
+    run(p, 0.1, 0.001)
+    assert p.bus_voltage_v < v0 - 1.0

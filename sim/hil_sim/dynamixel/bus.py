@@ -69,19 +69,27 @@ def _u16(b: bytes, i: int) -> int:
     return b[i] | (b[i + 1] << 8)
 
 
+# The most physics one wake steps (a thread stalled longer loses the rest: the jaw does not
+# teleport); the longest poll_s.
+MAX_STEP_S = 0.25
+
+
 class EmulatedDynamixelBus:
     """Servos on one emulated U2D2: ``EmulatedDynamixelBus({1: "XM430-W350"}).start().port``.
 
     ``servos`` maps an ID to a model name, a ``DynamixelModel`` or an ``EmulatedServo``.
     ``boot_time_s`` is how long a servo stays silent after a reboot. ``tick_s`` is the physics
-    step (also the thread's polling period, on the wall clock). ``clock``: the servos' time
+    step; ``poll_s`` the thread's longest wait for a packet (on the wall clock): a packet wakes
+    it at once, and every wake steps the physics in ``tick_s`` steps up to now, so a quiet bus
+    costs one wake per ``poll_s`` and the Bus Watchdog is looked at at least that often
+    (default: ``tick_s``). ``clock``: the servos' time
     base (physics, Realtime Tick, Bus Watchdog, boot time), default the wall clock; a lock-step
     simulation passes its own, so a host that falls behind the wall clock is not "silent".
     """
 
     def __init__(self, servos: Mapping[int, str | g.DynamixelModel | EmulatedServo],
                  *, boot_time_s: float = 0.1, tick_s: float = 0.001,
-                 jaw: JawModel | None = None,
+                 poll_s: float | None = None, jaw: JawModel | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.servos: dict[int, EmulatedServo] = {}
         for dxl_id, spec in servos.items():
@@ -96,6 +104,10 @@ class EmulatedDynamixelBus:
         self.clock = clock
         self.boot_time_s = boot_time_s
         self.tick_s = tick_s
+        self.poll_s = tick_s if poll_s is None else poll_s
+        if not 0.0 < self.poll_s <= MAX_STEP_S:
+            raise ValueError(f"poll_s = {self.poll_s} s must be in (0, {MAX_STEP_S}] s: a longer "
+                             "wait would lose physics time (one wake steps at most that much)")
         self.parser = PacketParser()
         self.stats = BusStats()
         self.lock = threading.RLock()
@@ -181,7 +193,7 @@ class EmulatedDynamixelBus:
             if elapsed <= 0:
                 return
             self._last_step_s = now
-            elapsed = min(elapsed, 0.25)  # a stalled thread does not teleport the jaw
+            elapsed = min(elapsed, MAX_STEP_S)  # a stalled thread does not teleport the jaw
             steps = max(1, math.ceil(elapsed / self.tick_s))
             dt = elapsed / steps
             for servo in self.servos.values():
@@ -199,7 +211,7 @@ class EmulatedDynamixelBus:
         looked = self.clock()
         while not self._stopping.is_set():
             try:
-                ready, _, _ = select.select([master], [], [], self.tick_s)
+                ready, _, _ = select.select([master], [], [], self.poll_s)
             except (OSError, ValueError):
                 return
             now = self.clock()

@@ -106,6 +106,13 @@ REACHED_TOLERANCE_RAD: Final[float] = math.radians(1.0)
 TORQUE_CONSTANT_NM_PER_A: Final[float] = 1.0  # current feedback = torque / this [estimate]
 
 
+def _as_slice(idx: npt.NDArray[np.intp]) -> slice | npt.NDArray[np.intp]:
+    """``idx`` as the equivalent slice when its entries are consecutive, else itself."""
+    if idx.size and bool(np.all(np.diff(idx) == 1)):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
+
+
 @dataclass
 class EmulatedPiperStats:
     frames_in: int = 0
@@ -154,6 +161,10 @@ class EmulatedPiper:
         self.world = world
         self.arm: Arm = check_arm(arm)
         self._j = world.joints[self.arm]
+        # The arm's entries in the world's vectors as slices where contiguous (views, not
+        # copies: the 1 kHz control reads and writes them every tick).
+        self._qs, self._ds, self._as = (_as_slice(self._j.qpos), _as_slice(self._j.dof),
+                                        _as_slice(self._j.actuator))
         self.periods = {"status": status_period_s, "high_speed": high_speed_period_s,
                         "low_speed": low_speed_period_s}
         self._due = dict.fromkeys(self.periods, world.time_s)
@@ -368,8 +379,8 @@ class EmulatedPiper:
         """Compute and apply this tick's motor torques from the current joint state."""
         w, j = self.world, self._j
         d = w.data
-        q = d.qpos[j.qpos]
-        qd = d.qvel[j.dof]
+        q = d.qpos[self._qs]
+        qd = d.qvel[self._ds]
         limp = self._limp()
         # Hold / joint mode: reference towards target at the speed %, PD + bias compensation.
         running = self.ctrl_mode == pf.CtrlMode.CAN and not self.mit and not self.estopped
@@ -381,12 +392,14 @@ class EmulatedPiper:
             self.qd_ref = step / dt
         else:
             self.qd_ref[:] = 0.0
-        tau = (d.qfrc_bias[j.dof] + self.j_kp * (self.q_ref - q)
-               + self.j_kd * (self.qd_ref - qd))
-        if self.mit:
-            c = self.mit_cmd
-            has = ~np.isnan(c[:, 0])
-            if has.any():
+        c = self.mit_cmd
+        has = ~np.isnan(c[:, 0]) if self.mit else None
+        if has is not None and has.all():  # every joint on its MIT command (the usual case)
+            tau = c[:, 2] * (c[:, 0] - q) + c[:, 3] * (c[:, 1] - qd) + c[:, 4]
+        else:
+            tau = (d.qfrc_bias[self._ds] + self.j_kp * (self.q_ref - q)
+                   + self.j_kd * (self.qd_ref - qd))
+            if has is not None and has.any():
                 tau_mit = c[:, 2] * (c[:, 0] - q) + c[:, 3] * (c[:, 1] - qd) + c[:, 4]
                 tau = np.where(has, tau_mit, tau)
         lim = j.torque_limit
@@ -395,9 +408,10 @@ class EmulatedPiper:
             for i in np.flatnonzero(sat & ~limp):
                 self.stats.torque_saturations[int(i)] += 1
             tau = np.minimum(np.maximum(tau, -lim), lim)
-        tau = np.where(limp, 0.0, tau)
+        if limp.any():
+            tau = np.where(limp, 0.0, tau)
         self.tau = tau
-        d.ctrl[j.actuator] = tau
+        d.ctrl[self._as] = tau
 
     # -- feedback ------------------------------------------------------------------------
 

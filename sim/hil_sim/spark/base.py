@@ -192,8 +192,9 @@ class EmulatedBase:
     def _tick(self, dt: float) -> None:
         t = self.time_s
         cached = self._sensed
-        sensors = (cached[1] if cached is not None and cached[0] is self._readings
-                   else self._sensors(self._readings))
+        if cached is None or cached[0] is not self._readings:
+            cached = self._sensed = (self._readings, self._sensors(self._readings))
+        sensors = cached[1]
         bus_v = self.plant.bus_voltage_v
         volts = {key: c.control(sensors[key], bus_v, t) for key, c in self.controllers.items()}
         by = self.motor_driver  # each motor gets the voltage of the controller wired to it
@@ -204,8 +205,10 @@ class EmulatedBase:
         t = self.time_s
         self._readings = self.plant.module_readings()
         # The sensors after the step: made only if a frame may be due (most ticks send
-        # nothing), and kept for the next tick's control, which reads the same readings.
-        self._sensed = None
+        # nothing), and kept for the next tick's control, which reads the same readings (the
+        # plant hands out the same readings object while it is at rest: kept as long).
+        if self._sensed is not None and self._sensed[0] is not self._readings:
+            self._sensed = None
         bus_v = self.plant.bus_voltage_v
         out: list[can.Message] = []
         for key, c in self.controllers.items():
