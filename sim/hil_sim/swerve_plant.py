@@ -376,7 +376,7 @@ class SwervePlant:
         self._bus_v = self.params.battery_open_circuit_v
         self._cmd = [0.0] * (2 * N_MODULES)
         self._time_s = 0.0
-        self._fixed: tuple[float | None, ...] | None = None  # see step()
+        self._fixed: tuple[object, ...] | None = None  # see step()
         self._version = getattr(self, "_version", 0) + 1  # +1 per substep run, and here
         self._readings: tuple[int, tuple[ModuleReading, ...]] | None = None
 
