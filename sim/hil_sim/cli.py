@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import signal
 import time
@@ -286,6 +287,17 @@ def _sim_client_factory(args: argparse.Namespace) -> Callable[[], Any]:
     return make
 
 
+def _depth_rate(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and 0.0 <= v <= 30.0):
+        raise argparse.ArgumentTypeError(f"{text} Hz must be within 0..30 "
+                                         "(0: no depth clouds)")
+    return v
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     """The emulated devices as one coupled robot in real time (hil_sim.live_world), its ground
     truth (hil_sim.truth), and its SLAM and depth to the running runtime (unless --no-sensors)."""
@@ -406,6 +418,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             if not args.no_sensors:
                 feed = SensorFeed(live, _sim_client_factory(args), seed=args.seed,
                                   obstacles="none" if layout is not None else args.obstacles,
+                                  depth_rate_hz=args.depth_rate,
                                   scene_extra=scene_extra).start()
             # -- yor sim --cameras (begin): rendered on a thread of their own (hil_sim.cameras) --
             if cam_model is not None:
@@ -669,6 +682,10 @@ def register(sub: Subparsers) -> None:
     sim.add_argument("--seed", type=int, default=0, help="plant variation and sensor noise seed")
     sim.add_argument("--no-sensors", action="store_true",
                      help="do not send SLAM poses and depth clouds to `yor supervise`")
+    sim.add_argument("--depth-rate", type=_depth_rate, default=10.0, metavar="HZ",
+                     help="depth clouds per second to `yor supervise` (default 10, at most 30; "
+                          "0: none, SLAM poses only: a run that needs the fused pose but no "
+                          "map, e.g. yor demo hold)")
     sim.add_argument("--obstacles", choices=("tally", "none"), default="tally",
                      help="the navigation obstacles the depth camera sees (default tally)")
     sim.add_argument("--scene", choices=("table", "recycle"), default="table",

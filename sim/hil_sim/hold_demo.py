@@ -7,7 +7,8 @@ emulated devices, its simulated SLAM with the tally demo's noise model streaming
 and the ground truth), ``yor supervise --sim`` (the runtime: the fused pose, the 120 Hz hold
 loop), and this process as the client. The steps:
 
-1. the base, the lift and the left arm enabled; the left arm to the teleop home pose (0.30 m
+1. the base, the lift and the left arm enabled (``yor sim --depth-rate 0``: SLAM poses, no depth
+   clouds, so no mapping); the left arm to the teleop home pose (0.30 m
    ahead of the lift top, 0.25 m to its side, 10 cm below, pointing down), the lift to 1.00 m
    (the EE then 0.90 m above the floor: clear of the table in front, whose top is at 0.72 m --
    at 0.80 m the home pose was in the table and the arm pressed on it, short of its home);
@@ -116,6 +117,11 @@ class HoldDemo(RemoteDemo):
     def __init__(self, workdir: Path, say: Callable[[str], None], seed: int = 0,
                  with_lift: bool = False) -> None:
         super().__init__(workdir, say, seed, arm_timeout_template(workdir))
+        # SLAM poses but no depth clouds: a hold needs the fused pose, not the map, and the
+        # mapping's CPU (the clouds, the mapper) only loads the 2-core machine the three
+        # processes share (a loaded `yor sim` steps its world in bursts, which the EE then
+        # trails).
+        self.sim_args = ["--depth-rate", "0"]
         self.hold = HoldResult(seed=seed, with_lift=with_lift,
                                arm_feedback_timeout_s=ARM_FEEDBACK_TIMEOUT_S)
 

@@ -411,12 +411,14 @@ class SensorFeed:
         # The navigation demos' models: their SLAM noise, their camera (96 x 54 rays) at 10 Hz.
         self.slam = SimulatedSlam(SlamNoise(rate_hz=slam_rate_hz), seed)
         self.nav = NavWorld(seed, obstacles=obstacles, scene_extra=scene_extra)
-        self.camera = self.nav.camera(DepthCameraParams(rate_hz=depth_rate_hz))
+        if not (math.isfinite(depth_rate_hz) and depth_rate_hz >= 0.0):
+            raise ValueError(f"depth_rate_hz = {depth_rate_hz!r} must be >= 0 (0: no depth)")
+        self.camera = self.nav.camera(DepthCameraParams(rate_hz=depth_rate_hz or DEPTH_RATE_HZ))
         self.rng = np.random.default_rng(seed + 7)
         m = self.nav.model
         self._box_qpos = int(m.jnt_qposadr[m.joint("box").id])
         self.slam_period_s = 1.0 / slam_rate_hz
-        self.depth_period_s = 1.0 / depth_rate_hz
+        self.depth_period_s = 1.0 / depth_rate_hz if depth_rate_hz > 0.0 else math.inf
         self.stats = SensorStats()
         self._client: Any = None
         self._next_try = -math.inf
@@ -552,6 +554,8 @@ class SensorFeed:
 
     def _run(self) -> None:
         next_slam = next_depth = time.monotonic()
+        if not math.isfinite(self.depth_period_s):
+            next_depth = math.inf  # no depth clouds: SLAM only
         cpu0 = time.thread_time()
         try:
             while not self._stop.is_set():

@@ -12,7 +12,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from yor_client.poses import pq_to_pose
 
-from yor_host.arm.world_hold import HoldSmoothing, WorldHold, world_t_base
+from yor_host.arm.world_hold import ODOMETRY_ANCHORED, HoldSmoothing, WorldHold, world_t_base
 from yor_host.kinematics.se2 import SE2
 
 
@@ -87,6 +87,27 @@ def test_without_odometry_the_whole_pose_is_smoothed_as_the_papers_target() -> N
     g.start(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, EE_POS, EE_QUAT)
     pos, _ = g.step(0.05, (0.04, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)  # none: smoothed
     assert pos[0] == pytest.approx(EE_POS[0] - 0.04 * (1.0 - math.exp(-0.05 / 0.20)))
+
+
+def test_anchored_on_the_odometry_a_slam_drift_during_a_hold_is_followed_only_slowly() -> None:
+    """The fused pose drifting 10 mm sideways over 2 s from the odometry (a SLAM drift, the base
+    still): with the paper's time constants the target follows nearly all of it, anchored on
+    the odometry (10 s) about a tenth; given time, the anchored hold comes back to the SLAM's
+    world too."""
+    dt = 1 / 120
+    moved = {}
+    for name, sm in (("paper", None), ("anchored", ODOMETRY_ANCHORED)):
+        h = WorldHold(lift_top, sm)
+        h.start(0.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.1, EE_POS, EE_QUAT)
+        for k in range(1, 241):
+            pos, _ = h.step(k * dt, (0.0, 0.010 * k / 240, 0.0), (0.0, 0.0, 0.0), 0.1)
+        moved[name] = float(EE_POS[1] - pos[1])
+        if name == "anchored":
+            for k in range(241, 241 + 120 * 60):  # a minute later
+                pos, _ = h.step(k * dt, (0.0, 0.010, 0.0), (0.0, 0.0, 0.0), 0.1)
+            assert EE_POS[1] - pos[1] == pytest.approx(0.010, abs=1e-4)
+    assert moved["paper"] > 0.008, moved
+    assert moved["anchored"] < 0.0015, moved
 
 
 def test_the_lift_rising_lowers_the_target_by_as_much() -> None:

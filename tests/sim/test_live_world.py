@@ -320,6 +320,34 @@ def test_the_sensor_feed_reaches_the_runtimes_navigation(rig: Rig,
     assert math.hypot(pose.x - 0.05, pose.y + 0.03) < 0.02 and abs(pose.theta - 0.1) < 0.02, pose
 
 
+def test_a_depth_rate_of_zero_sends_slam_poses_and_no_clouds(rig: Rig,
+                                                          runtime: tuple[Any, Any]) -> None:
+    """``yor sim --depth-rate 0`` (yor demo hold): the fused pose, no mapping."""
+    from yor_client.client import RobotClient
+
+    from yor_host.api.runtime_link import measured_of
+
+    rt, server = runtime
+    ports = _api_ports(server)
+    with pytest.raises(ValueError, match="depth_rate_hz"):
+        SensorFeed(rig.live, lambda: None, depth_rate_hz=-1.0)
+    rig.run(0.3)
+    feed = SensorFeed(rig.live, lambda: RobotClient("127.0.0.1", ports=ports, timeout_s=1.0),
+                      seed=0, obstacles="tally", depth_rate_hz=0.0, say=lambda _s: None)
+    with feed:
+        end = time.monotonic() + 20.0
+        while time.monotonic() < end:
+            rig.run(0.02)
+            nav = measured_of(rt, lock_timeout_s=5.0).nav
+            if nav is not None and nav.slam_poses >= 40:
+                break
+            time.sleep(0.005)
+    nav = measured_of(rt, lock_timeout_s=5.0).nav
+    assert feed.error is None
+    assert nav is not None and nav.slam_poses >= 40 and nav.clouds == 0, (nav, feed.stats)
+    assert feed.stats.clouds_sent == 0
+
+
 def test_the_sensor_feed_waits_quietly_for_a_runtime_that_is_not_there(rig: Rig) -> None:
     import socket
 

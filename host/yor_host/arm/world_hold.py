@@ -21,8 +21,17 @@ base's motion enters through the odometry (smooth, no lag):
 
     world_T_base_used = smoothed(world_T_odom) . odom_T_base
 
-Where there is no odometry (no base) pass the same pose for both: the whole pose is then
-smoothed, as the paper's target.
+Where there is no odometry (no base) pass a fixed odometry pose (the origin): the correction is
+then the whole pose, smoothed as the paper's target.
+
+With a base, the runtime follows the correction far more slowly (``ODOMETRY_ANCHORED``, 10 s):
+over the tens of centimetres of a hold the wheel odometry measures the base's motion to a few
+mm (measured in the simulator: 2-6 mm over 16 cm), while the SLAM pose drifts with the path
+(the simulator's model: 0.01 m/sqrt(m), ~8 mm over a hold's 0.3 m; the paper quotes 50 mm for
+its SLAM's accuracy), and an EE that follows the SLAM follows its drift. Measured in ``yor demo
+hold``: at rest after the moves, 10-12 mm from where it was with the paper's time constants on
+the correction, 1-3 mm with the slow one. The paper's smoothing still applies where there is
+no odometry; a long hold still comes back to the SLAM's world over tens of seconds.
 
 The target moves while the base and the lift do; ``twist`` gives its velocity relative to the
 lift top (from the measured base velocity and lift rate), which the arm follows as a
@@ -50,14 +59,15 @@ from yor_client.poses import pose_to_pq, pq_to_pose
 
 from yor_host.kinematics.se2 import SE2, wrap_angle
 
-__all__ = ["HoldSmoothing", "WorldHold", "world_t_base"]
+__all__ = ["ODOMETRY_ANCHORED", "HoldSmoothing", "WorldHold", "world_t_base"]
 
 FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True)
 class HoldSmoothing:
-    """Time constants of the target's smoothing (s); 0 turns that part off."""
+    """Time constants of the correction's smoothing (s; module docstring); 0 turns that part
+    off. The default is the paper's (translation 0.20 s, orientation 0.30 s)."""
 
     tau_translation_s: float = 0.20
     tau_rotation_s: float = 0.30
@@ -67,6 +77,10 @@ class HoldSmoothing:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0):
                 raise ValueError(f"hold smoothing: {name} = {v!r} must be >= 0")
+
+
+# The correction's time constants when the odometry carries the base's motion (module docstring).
+ODOMETRY_ANCHORED = HoldSmoothing(tau_translation_s=10.0, tau_rotation_s=10.0)
 
 
 def _alpha(dt: float, tau: float) -> float:

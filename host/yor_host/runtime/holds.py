@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from yor_host.arm.world_hold import WorldHold
+from yor_host.arm.world_hold import ODOMETRY_ANCHORED, WorldHold
 from yor_host.commands import ArmCommand, Source
 from yor_host.core.errors import CommandError, YorError
 from yor_host.kinematics.se2 import SE2
@@ -75,7 +75,10 @@ class WorldHolds:
                 raise CommandError(name, "q", "not measured", "no joint feedback yet")
             travel = float(sub.lift_travel_m())
             pos, quat = model.ee_pose(side, q, travel)
-            h = WorldHold(model.lift_top_in_base_m)
+            # With a base the odometry carries the motion and the SLAM's correction is followed
+            # slowly; without, the paper's smoothing of the pose (yor_host.arm.world_hold).
+            h = WorldHold(model.lift_top_in_base_m, ODOMETRY_ANCHORED
+                          if rt.wiring.base_driver is not None else None)
             h.start(now, pose[0], pose[1], travel, pos, quat)
             self._holds[side] = (h, source)
         if self._loop is None:
