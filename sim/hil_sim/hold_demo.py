@@ -19,7 +19,9 @@ loop), and this process as the client. The steps:
 4. the hold ended; the result from the simulator's ground truth (the EE site in the world, at
    the simulator's rate): ``ee_world_deviation_mm`` (the largest distance from where the EE was
    when the hold began, per arm held, and per phase), ``ee_world_rotation_deg`` (the largest
-   rotation), ``base_travel_m`` (the base's true path length) and ``base_rotation_rad``.
+   rotation), ``base_travel_m`` (the base's true path length), ``base_rotation_rad`` and
+   ``sim_real_time_factor`` (how fast `yor sim`'s world ran: below 0.9 the figure is the loaded
+   simulator's as much as the hold's, said in ``problems``).
 
 The demo's private configuration raises the arms' feedback timeout from 0.05 s to 0.15 s
 (``arm_feedback_timeout_s`` in the result; see ``ARM_FEEDBACK_TIMEOUT_S``). Paper: 16 mm. The
@@ -61,6 +63,7 @@ COMMAND_PERIOD_S: Final[float] = 0.05
 SHIPPED_ARM_FEEDBACK_TIMEOUT_S: Final[float] = 0.05
 ARM_FEEDBACK_TIMEOUT_S: Final[float] = 0.15
 LEASE_S: Final[float] = 5.0
+SIM_SLOW_BELOW: Final[float] = 0.9  # see HoldResult.sim_real_time_factor
 
 
 @dataclass
@@ -78,6 +81,10 @@ class HoldResult:
     lift_travel_m: float = 0.0
     hold_ended_early: str = ""
     samples: int = 0
+    # Simulated seconds of the arms' world per second of the wall clock during the hold: below
+    # ~0.9 `yor sim` could not keep up (a loaded machine) and its world lags the base plant, which
+    # runs on a thread of its own, so the EE trails the base by the lag (SIM_SLOW_BELOW).
+    sim_real_time_factor: float = 0.0
     arm_feedback_timeout_s: float = 0.05
     goal_mm: float = GOAL_MM
     paper_mm: float = 16.0
@@ -148,11 +155,21 @@ class HoldDemo(RemoteDemo):
         finally:
             r.wall_time_s = time.monotonic() - t0
             self.close()
+        self._judge()
+        return r
+
+    def _judge(self) -> None:
+        """The result's problems: a deviation above the goal, a simulator that fell behind."""
+        r = self.hold
         for side, mm in r.ee_world_deviation_mm.items():
             if mm > GOAL_MM:
                 r.problems.append(f"{side} EE moved {mm:.1f} mm in the world (goal <= "
                                   f"{GOAL_MM:g} mm)")
-        return r
+        if r.samples and r.sim_real_time_factor < SIM_SLOW_BELOW:
+            r.problems.append(f"`yor sim`'s world ran at {r.sim_real_time_factor:.2f}x real time "
+                              "during the hold (a loaded machine): its MuJoCo base then lags the "
+                              "base plant and the EE with it, so the deviation measures the "
+                              "simulator's lag as much as the hold")
 
     def _prepare_pose(self, c: Any) -> None:
         assert self.truth is not None
@@ -241,6 +258,9 @@ class HoldDemo(RemoteDemo):
         r.base_rotation_rad = float(np.sum(np.abs(np.diff(yaw))))
         lifts = np.array([tr.lift_height_m for _t, tr in buf])
         r.lift_travel_m = float(lifts.max() - lifts.min())
+        wall = float(ts[-1] - ts[0])
+        if wall > 0:
+            r.sim_real_time_factor = float(buf[-1][1].sim_time_s - buf[0][1].sim_time_s) / wall
 
 
 def run_hold_demo(say: Callable[[str], None] = lambda s: None, seed: int = 0,
@@ -267,5 +287,7 @@ def hold_lines(obj: dict[str, Any]) -> list[str]:
                      f"mm, goal <= {obj['goal_mm']:g} mm")
     for name, mm in obj["phase_deviation_mm"].items():
         lines.append(f"    {name}: {mm:.1f} mm")
+    if obj.get("sim_real_time_factor"):
+        lines.append(f"  the simulator's world at {obj['sim_real_time_factor']:.2f}x real time")
     lines += [f"error: {e}" for e in obj["errors"]] + [f"problem: {p}" for p in obj["problems"]]
     return lines
