@@ -76,7 +76,8 @@ def test_a_target_streamed_with_its_twist_is_followed_not_trailed(sim: ArmsSim) 
 ])
 def test_a_bad_twist_is_refused_naming_the_field_and_the_limit_and_nothing_moves(
         sim: ArmsSim, twist: tuple[float, ...], field: str, limit: str) -> None:
-    _home(sim)
+    for _ in range(100):  # at rest where the last test left it
+        sim.tick()
     q_before = sim.world.q("left").copy()
     home, quat = _home_pose(sim)
     target = (home + np.array([0.0, 0.05, 0.0])).tolist()
