@@ -401,3 +401,24 @@ def test_controller_refuses_inf_and_wrong_shapes_in_the_measurement():
     big = np.full(6, 1e308)  # finite values whose sum overflows still pass (as before)
     ctl.hold(3.0, big, np.zeros(6))
     assert ctl._q_meas is not None and ctl._q_meas[0] == 1e308
+
+
+def test_a_twist_beyond_the_joint_speeds_is_scaled_into_them_and_planned() -> None:
+    """The feed-forward of an EE twist no joint can follow is scaled down as a whole (its
+    direction kept) to just inside the velocity limits, so the plan is accepted."""
+    from yor_host.arm.controller import ArmController
+    from yor_host.arm.model import YorModel
+    from yor_host.arm.stiffness import StiffnessGains
+
+    m = YorModel.load()
+    c = ArmController.from_model(m, "left", StiffnessGains(np.full(6, 100.0), np.full(6, 3.0)))
+    q = np.array([0.017, 1.886, -0.96, 0.99, 1.008, 0.912])  # the teleop home, pointing down
+    c.hold(0.0, q, np.zeros(6), 0.4)
+    twist = (0.0, 1.4, 0.0, 0.0, 0.0, 2.9)  # far beyond what the joints can do at 3 rad/s
+    raw = c.ik.joint_velocity(q, twist)
+    qd = c.task_joint_velocity(q, twist)
+    assert np.max(np.abs(raw)) > V.max()
+    assert np.all(np.abs(qd) <= V)
+    assert np.max(np.abs(qd) / V) == pytest.approx(1.0, abs=1e-6)
+    np.testing.assert_allclose(qd / np.linalg.norm(qd), raw / np.linalg.norm(raw), atol=1e-12)
+    c.set_joint_target(q, qd)  # accepted

@@ -230,7 +230,9 @@ class ArmController:
         qd = self.ik.joint_velocity(q, twist)
         v_max = np.asarray(self.limits.v_max, dtype=np.float64)
         over = float(np.max(np.abs(qd) / v_max))
-        return qd / over if over > 1.0 else qd
+        # Scaled a hair inside the limit: exactly at it, rounding could put a joint 1 ulp above,
+        # which the trajectory refuses.
+        return qd / (over * (1.0 + 1e-9)) if over > 1.0 else qd
 
     def set_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike) -> IKResult:
         """IK once, then plan to the solution. Raises UnreachableTargetError or TrajectoryError;

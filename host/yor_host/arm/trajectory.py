@@ -208,7 +208,7 @@ class JointTrajectory:
             for _ in range(_JOIN_ITERATIONS):
                 ahead = q_asked + qd_t * t_join
                 if not np.all((ahead >= self._q_min) & (ahead <= self._q_max)):
-                    break  # past a limit: the plan to q_target itself stands
+                    break  # past a limit: the last plan stands (none yet: to q_target itself)
                 inp.target_position = ahead.tolist()
                 inp.minimum_duration = t_join
                 segments, q_t = [self._calculate(inp)], ahead
@@ -247,20 +247,16 @@ class JointTrajectory:
     def _check_path(self, segments: list[ruckig.Trajectory],
                     check: Callable[[FloatArray], str]) -> None:
         # Samples such that every pose on the path is within PATH_RESOLUTION_RAD (each joint)
-        # of a checked one: in general, spaced by the resolution over a bound on the joints'
-        # speed over the segment (_peak_speed; v_max at most).
-        # The brake after a moving target (velocity interface, from a velocity at zero
-        # acceleration to rest): every joint's speed only falls, so its speed at the start bounds
-        # it. A segment no joint spans more than twice the resolution of (Ruckig's exact
-        # extrema: a streamed target a few mm from the last) has every pose within the
-        # resolution of the middle of that box, so that one pose is checked. Both keep the
-        # guarantee; they spare a short or slow motion ~30 checks.
+        # of a checked one: spaced by the resolution over a bound on the joints' speed over the
+        # segment (_peak_speed; v_max at most). A planned segment no joint spans more than twice
+        # the resolution of (Ruckig's exact extrema: a streamed target a few mm from the last)
+        # has every pose within the resolution of the middle of that box, so that one pose is
+        # checked. Both keep the guarantee; they spare a short or slow motion ~30 checks. (Not
+        # for the brake after a moving target: Ruckig 0.19's extrema of a velocity-interface
+        # segment always include 0 rad.)
         elapsed = 0.0
         for i, seg in enumerate(segments):
-            if i > 0:  # the brake (Ruckig 0.19's extrema of a brake always include 0 rad)
-                v0 = float(np.max(np.abs(np.asarray(seg.at_time(0.0)[1]))))
-                n = max(1, math.ceil(seg.duration * v0 / PATH_RESOLUTION_RAD))
-            else:
+            if i == 0:
                 ext = seg.position_extrema
                 if max(e.max - e.min for e in ext) <= 2.0 * PATH_RESOLUTION_RAD:
                     mid = np.array([(e.max + e.min) / 2.0 for e in ext])
@@ -268,8 +264,7 @@ class JointTrajectory:
                                                 f"{PATH_RESOLUTION_RAD} rad of every pose on it)")
                     elapsed += seg.duration
                     continue
-                n = max(1, math.ceil(seg.duration * self._peak_speed(seg)
-                                     / PATH_RESOLUTION_RAD))
+            n = max(1, math.ceil(seg.duration * self._peak_speed(seg) / PATH_RESOLUTION_RAD))
             for k in range(1, n + 1):
                 t = seg.duration * k / n
                 q, _, _ = seg.at_time(t)
