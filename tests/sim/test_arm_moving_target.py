@@ -87,3 +87,15 @@ def test_a_bad_twist_is_refused_naming_the_field_and_the_limit_and_nothing_moves
     for _ in range(40):
         sim.tick()
     assert np.max(np.abs(sim.world.q("left") - q_before)) < 2e-3
+
+
+def test_a_twist_at_its_limits_is_accepted_and_just_above_refused(sim: ArmsSim) -> None:
+    home, quat = _home_pose(sim)
+    target = home.tolist()
+    for twist in ((0.0, TWIST_LINEAR_MAX_MPS, 0.0, 0.0, 0.0, 0.0),
+                  (0.0, 0.0, 0.0, 0.0, 0.0, -TWIST_ANGULAR_MAX_RADPS)):
+        sim.subs["left"].check(ArmCommand.task(target, quat, twist))
+    for twist, field in (((TWIST_LINEAR_MAX_MPS * 1.0001, 0.0, 0.0, 0.0, 0.0, 0.0), "linear"),
+                         ((0.0, 0.0, 0.0, 0.0, TWIST_ANGULAR_MAX_RADPS * 1.0001, 0.0), "angular")):
+        with pytest.raises(CommandError, match=field):
+            sim.subs["left"].check(ArmCommand.task(target, quat, twist))
