@@ -30,7 +30,7 @@ mm (measured in the simulator: 2-6 mm over 16 cm), while the SLAM pose drifts wi
 (the simulator's model: 0.01 m/sqrt(m), ~8 mm over a hold's 0.3 m; the paper quotes 50 mm for
 its SLAM's accuracy), and an EE that follows the SLAM follows its drift. Measured in ``yor demo
 hold``: at rest after the moves, 10-12 mm from where it was with the paper's time constants on
-the correction, 1-3 mm with the slow one. The paper's smoothing still applies where there is
+the correction, 1-5 mm with the slow one. The paper's smoothing still applies where there is
 no odometry; a long hold still comes back to the SLAM's world over tens of seconds.
 
 The target moves while the base and the lift do; ``twist`` gives its velocity relative to the
