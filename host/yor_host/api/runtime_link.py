@@ -32,8 +32,6 @@ network interface: ONE place, used by ``yor supervise``.
 from __future__ import annotations
 
 import math
-import struct
-import weakref
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Final
@@ -57,6 +55,7 @@ from yor_host.core.errors import CommandError
 from yor_host.kinematics.se2 import SE2
 from yor_host.runtime.robot import RobotRuntime
 from yor_host.runtime.state import arm_arrays
+from yor_host.runtime.state import measured_twist as _twist_of
 
 __all__ = ["NAV_STATUS", "RuntimeLink", "RuntimeNavigation", "api_for", "link_for",
            "measured_of", "nav_status"]
@@ -300,29 +299,6 @@ def measure_locked(runtime: RobotRuntime) -> _Inner:
             grippers[side] = GripperState(position_rad=float(gs.position_rad),
                                           current_ma=float(gs.current_ma))
     return lift, odom, twist, arms, grippers
-
-
-# The base's measured twist by driver: (kinematics, the module states' exact bits, the twist).
-# A base at rest repeats its module states, so the 100 Hz state message rarely needs the solve.
-_TWIST_CACHE: weakref.WeakKeyDictionary[Any, tuple[Any, bytes, Any]] = (
-    weakref.WeakKeyDictionary())
-
-
-def _twist_of(drv: Any, states: Sequence[Any]) -> tuple[float, float, float] | None:
-    """``drv.kinematics.to_chassis_speeds(states)`` as finite floats (None if one is not),
-    the last one again when the states are bit for bit the last ones (-0.0 is not 0.0 here)."""
-    kin = drv.kinematics
-    key = struct.pack(f"<{2 * len(states)}d",
-                      *[x for st in states for x in (st.speed_mps, st.angle_rad)])
-    hit = _TWIST_CACHE.get(drv)
-    if hit is not None and hit[0] is kin and hit[1] == key:
-        twist: tuple[float, float, float] | None = hit[2]
-        return twist
-    s = kin.to_chassis_speeds(states)
-    v = (float(s.vx_mps), float(s.vy_mps), float(s.omega_radps))
-    twist = v if all(math.isfinite(x) for x in v) else None
-    _TWIST_CACHE[drv] = (kin, key, twist)
-    return twist
 
 
 def measured_from(runtime: RobotRuntime, inner: _Inner) -> Measured:

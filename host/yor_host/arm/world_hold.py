@@ -112,10 +112,18 @@ class WorldHold:
         self.world_ee: FloatArray | None = None
         self._corr: tuple[float, float, float] | None = None  # world_T_odom, smoothed
         self._last: float | None = None
+        self._top: tuple[float, FloatArray] | None = None  # see _lift_top
+
+    def _lift_top(self, travel: float) -> FloatArray:
+        """``lift_top_in_base_m(travel)``, kept for the last travel (a step and its twist ask
+        for the same one)."""
+        if self._top is None or self._top[0] != travel:
+            self._top = (travel, np.asarray(self.lift_top_in_base_m(travel), dtype=np.float64))
+        return self._top[1]
 
     def _world_t_lift(self, base_pose: tuple[float, float, float], travel: float) -> FloatArray:
         b_l = np.eye(4)
-        b_l[:3, 3] = np.asarray(self.lift_top_in_base_m(travel), dtype=np.float64)
+        b_l[:3, 3] = self._lift_top(travel)
         out: FloatArray = world_t_base(*base_pose) @ b_l
         return out
 
@@ -183,7 +191,7 @@ class WorldHold:
             if not math.isfinite(v):
                 raise ValueError(f"world hold: base twist {base_twist} / lift rate "
                                  f"{lift_rate_mps} / travel {travel} not finite")
-        r = np.asarray(self.lift_top_in_base_m(travel), dtype=np.float64)
+        r = self._lift_top(travel)
         p = np.asarray(pos, dtype=np.float64)
         px, py = float(p[0] + r[0]), float(p[1] + r[1])
         return (-vx + w * py, -vy - w * px, -lift_rate_mps, 0.0, 0.0, -w)

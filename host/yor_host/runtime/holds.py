@@ -21,6 +21,7 @@ from yor_host.commands import ArmCommand, Source
 from yor_host.core.errors import CommandError, YorError
 from yor_host.kinematics.se2 import SE2
 from yor_host.runtime.loop import FixedRateLoop
+from yor_host.runtime.state import measured_twist
 from yor_host.safety.supervisor import State
 
 if TYPE_CHECKING:
@@ -113,10 +114,7 @@ class WorldHolds:
         drv: Any = w.base_driver
         states = drv.module_states() if drv is not None else None
         if states is not None:
-            s = drv.kinematics.to_chassis_speeds(states)
-            v = (float(s.vx_mps), float(s.vy_mps), float(s.omega_radps))
-            if all(math.isfinite(x) for x in v):
-                twist = v
+            twist = measured_twist(drv, states) or twist
         rate = 0.0
         lift = w.lift_driver
         tel = lift.telemetry if lift is not None else None

@@ -35,8 +35,9 @@ dict. Keys (stable):
 from __future__ import annotations
 
 import math
+import struct
 import weakref
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
@@ -47,7 +48,8 @@ from yor_host.safety.arm import ArmSubsystem
 if TYPE_CHECKING:
     from yor_host.runtime.robot import RobotRuntime
 
-__all__ = ["arm_arrays", "arm_state", "loops_summary", "nav_state", "pose_dict", "snapshot"]
+__all__ = ["arm_arrays", "arm_state", "loops_summary", "measured_twist", "nav_state", "pose_dict",
+           "snapshot"]
 
 # The loops' statistics (percentiles over up to 10k samples per loop, a sort each) are recomputed
 # this often for the 100 Hz state stream, outside the runtime's lock (bench/bench_runtime.py:
@@ -291,3 +293,28 @@ def arm_arrays(rt: RobotRuntime, side: str,
         return None
     return (np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64),
             np.asarray(tau, dtype=np.float64), ee[0], ee[1])
+
+
+# The base's measured twist by driver: (kinematics, the module states' exact bits, the twist).
+# A base at rest repeats its module states, so the 100 Hz state message rarely needs the solve.
+_TWIST_CACHE: weakref.WeakKeyDictionary[Any, tuple[Any, bytes, Any]] = (
+    weakref.WeakKeyDictionary())
+
+
+def measured_twist(drv: Any, states: Sequence[Any]) -> tuple[float, float, float] | None:
+    """The base's measured body twist (vx, vy m/s, yaw rate rad/s):
+    ``drv.kinematics.to_chassis_speeds(states)`` as finite floats (None if one is not), the last
+    one again when the states are bit for bit the last ones (-0.0 is not 0.0 here). Used by the
+    state message and the world holds."""
+    kin = drv.kinematics
+    key = struct.pack(f"<{2 * len(states)}d",
+                      *[x for st in states for x in (st.speed_mps, st.angle_rad)])
+    hit = _TWIST_CACHE.get(drv)
+    if hit is not None and hit[0] is kin and hit[1] == key:
+        twist: tuple[float, float, float] | None = hit[2]
+        return twist
+    s = kin.to_chassis_speeds(states)
+    v = (float(s.vx_mps), float(s.vy_mps), float(s.omega_radps))
+    twist = v if all(math.isfinite(x) for x in v) else None
+    _TWIST_CACHE[drv] = (kin, key, twist)
+    return twist
