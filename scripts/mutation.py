@@ -198,8 +198,11 @@ def prepare(name: str, target: Target) -> Path:
         f"pytest_add_cli_args_test_selection = {_toml_list(target.tests)}",
         # -p no:timeout: the suite's per-test timeout is a thread in the forked worker; mutmut
         # has its own (CPU time per mutant) and classifies it as "timeout".
+        # -n 0: in mutmut's process (the suite's addopts run two xdist workers, which would
+        # import the installed package, not the mutated copy).
         "pytest_add_cli_args = "
-        + _toml_list(["-p", "no:timeout", *(f"--deselect={t}" for t in target.deselect)]),
+        + _toml_list(["-p", "no:timeout", "-n", "0",
+                      *(f"--deselect={t}" for t in target.deselect)]),
         "",
     ])
     (work / "pyproject.toml").write_text((REPO / "pyproject.toml").read_text() + block)
@@ -277,7 +280,7 @@ def pytest_in(name: str, args: Sequence[str]) -> int:
     import pytest
 
     return int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", "-p", "no:timeout",
-                            "-p", "no:randomly", *args]))
+                            "-p", "no:randomly", "-n", "0", *args]))
 
 
 # --again: a mutant whose tests run longer than this hangs (killed, as mutmut counts a timeout);

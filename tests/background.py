@@ -7,7 +7,10 @@ every module with a selected test are started, in the order their tests will run
 process (the machine's second core) while this process runs the suite; the module's fixture
 then waits for its job's :meth:`Job.result`. The same function with the same arguments and
 seeds gives the same figures as a call in the test process: ``YOR_TEST_INLINE=1`` runs every
-job in the test process instead (for a debugger, or to compare). A job that raises fails the
+job in the test process instead (for a debugger, or to compare). Under pytest-xdist (the suite's
+default, two workers, each running whole modules) every worker collects every module, so none
+starts the pool: a job is computed in the worker that runs its module, when its fixture asks,
+while the other worker uses the second core. A job that raises fails the
 tests that use it, with the worker's traceback.
 
 The worker is started with ``spawn`` (a fresh interpreter: nothing of this process's threads or
@@ -77,7 +80,7 @@ def start(modules_in_order: Iterable[str]) -> int:
     """Send the jobs of these modules (the order their tests run in) to the worker; returns how
     many were sent (none with ``YOR_TEST_INLINE=1``)."""
     global _pool
-    if os.environ.get("YOR_TEST_INLINE"):
+    if os.environ.get("YOR_TEST_INLINE") or os.environ.get("PYTEST_XDIST_WORKER"):
         return 0
     order = {m: i for i, m in enumerate(dict.fromkeys(modules_in_order))}
     jobs = sorted((j for j in _JOBS if j.module in order), key=lambda j: order[j.module])
