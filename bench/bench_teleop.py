@@ -13,10 +13,12 @@ loop: :class:`~yor_client.teleop.sources.QuestSubscriber`, the Quest mapping and
 frame's arrival) in threads of their own, talking over 127.0.0.1. The left arm's bus ``send`` is
 tapped (the time after the write returned, the frame's id and bytes).
 
-The left arm homed, its clutch engaged at rest; then per event: the arm at rest (its MIT frames
-steady), a random wait, the controller moved 1 cm (alternately forward and back) and published
-at once (``t_event``, just before the publish); the first MIT frame of any joint whose position
-or velocity reference differs from the steady frames is the response (``t_frame``).
+The lift homed and raised to 1.00 m (at its bottom end the teleop home pose is in the simulated
+table), the left arm homed, its clutch engaged at rest; then per event: the arm at rest (its MIT
+frames steady), a random wait, the controller moved 1 cm (alternately forward and back) and
+published at once (``t_event``, just before the publish); the first MIT frame of any joint
+whose position or velocity reference differs from the steady frames is the response
+(``t_frame``).
 
 - ``event_to_mit_frame``: t_event -> t_frame (p50, p99, max): the ZeroMQ hop to the teleop
   client, its step (the retargeting), the ``arm_pose`` request over the network interface, the
@@ -62,6 +64,7 @@ from yor_host.runtime.endpoints import read_sim_endpoints  # noqa: E402
 from yor_host.runtime.robot import RobotRuntime  # noqa: E402
 
 STEP_M = 0.01
+LIFT_HEIGHT_M = 1.00  # the shoulder height of the simulator's grasps (hil_sim.grip_demo)
 
 
 class MitTap(MitWatch):
@@ -83,6 +86,19 @@ class MitTap(MitWatch):
             return r
 
         bus.send = tapped  # type: ignore[method-assign]
+
+
+def raise_lift(op: RobotClient) -> None:
+    """The lift homed and at ``LIFT_HEIGHT_M``: the teleop home pose is 10 cm below the lift's
+    top, which at the lift's bottom end is in the simulated table (the arm stalls on it)."""
+    st = op.latest
+    if st is None or st.lift is None or not st.lift.homed:
+        op.lift_home()
+        op.wait_for(lambda s: s.lift is not None and s.lift.homed and not s.lift.moving, 60.0,
+                    "the lift homed")
+    op.lift_height(LIFT_HEIGHT_M)
+    op.wait_for(lambda s: s.lift is not None and not s.lift.moving
+                and abs(s.lift.height_m - LIFT_HEIGHT_M) < 0.002, 30.0, "the lift raised")
 
 
 def run_bench(n: int, seed: int) -> dict[str, Any]:
@@ -113,11 +129,12 @@ def run_bench(n: int, seed: int) -> dict[str, Any]:
                                                            strict=True))
                     return bool(err < 0.003 ** 2)
 
-                op.acquire("cli", ["arm_left"])
+                op.acquire("cli", ["arm_left", "lift"])
                 while True:  # faults latched while the simulator started: reset, again
                     try:
                         op.reset("cli")
-                        op.enable(["arm_left"], source="cli")
+                        op.enable(["arm_left", "lift"], source="cli")
+                        raise_lift(op)
                         op.arm_pose("left", home, list(quat_down("left")))
                         op.wait_for(at_home, 20.0, "the left arm at its home")
                         break
