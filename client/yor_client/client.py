@@ -391,18 +391,21 @@ class RobotClient:
             yield s
 
     def wait_for(self, pred: Any, timeout_s: float, what: str) -> m.RobotState:
-        """The first state for which ``pred(state)`` holds (ClientTimeout after ``timeout_s``)."""
+        """The first state for which ``pred(state)`` holds. After ``timeout_s``, ClientTimeout:
+        "no reply" when no state came, else "not reached" with how many states were seen."""
         deadline = time.monotonic() + timeout_s
         seq = -1
+        seen = 0
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
-                raise ClientTimeout(what, timeout_s, self.endpoints["state"])
+                raise ClientTimeout(what, timeout_s, self.endpoints["state"], states_seen=seen)
             try:
                 s = self.state(min(left, self.timeout_s), newer_than=seq)
             except ClientTimeout:
                 continue
             seq = s.seq
+            seen += 1
             if pred(s):
                 return s
 

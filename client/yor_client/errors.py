@@ -61,11 +61,17 @@ class RefusedError(ClientError):
 class ClientTimeout(ClientError, TimeoutError):  # noqa: N818  (reads as the condition)
     """No reply within the time waited."""
 
-    def __init__(self, request: str, waited_s: float, endpoint: str = "") -> None:
+    def __init__(self, request: str, waited_s: float, endpoint: str = "", *,
+                 states_seen: int = 0) -> None:
         self.request = request
         self.waited_s = waited_s
+        self.states_seen = states_seen
         at = f" from {endpoint}" if endpoint else ""
-        super().__init__(f"{request}: no reply{at} within {waited_s:.3f} s")
+        if states_seen:  # a wait on the state stream: it flowed, the condition never held
+            super().__init__(f"{request}: not reached within {waited_s:.3f} s "
+                             f"({states_seen} states{at} seen, none of them had it)")
+        else:
+            super().__init__(f"{request}: no reply{at} within {waited_s:.3f} s")
 
 
 def _short(value: object) -> str:

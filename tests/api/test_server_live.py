@@ -12,7 +12,7 @@ import zmq
 from api_rig import LiftRobot
 from yor_client import messages as m
 from yor_client.client import RobotClient
-from yor_client.errors import ClientError, RefusedError
+from yor_client.errors import ClientError, ClientTimeout, RefusedError
 from yor_client.lerobot import YorRobot
 
 
@@ -256,3 +256,27 @@ def test_a_busy_runtime_skips_state_messages_with_one_warning_not_a_trace_per_ti
     said = [rec for rec in caplog.records if rec.name == "yor_host.api.server"]
     assert len([x for x in said if "state message skipped" in x.getMessage()]) <= 1
     assert not [x for x in said if x.exc_info or "state tick failed" in x.getMessage()]
+
+
+def test_a_wait_on_the_state_that_never_holds_says_so_not_no_reply(ready: LiftRobot) -> None:
+    """The state stream flowed and the condition never held: "not reached", with the count of
+    states seen -- not "no reply", which sends a user looking for a dead server."""
+    with RobotClient(**ready.client_kwargs()) as c:
+        with pytest.raises(ClientTimeout) as e:
+            c.wait_for(lambda s: False, 0.3, "the impossible")
+    assert e.value.states_seen >= 5  # 100 Hz for 0.3 s, loosely
+    assert str(e.value).startswith("the impossible: not reached within 0.300 s (")
+    assert "no reply" not in str(e.value)
+
+
+def test_a_wait_on_a_silent_state_stream_is_no_reply() -> None:
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    ports = {"request": port, "state": port, "estop": port}
+    c = RobotClient("127.0.0.1", ports=ports, timeout_s=0.1).connect()
+    try:
+        with pytest.raises(ClientTimeout, match=r"^state up: no reply from .* within 0\.300 s$"):
+            c.wait_for(lambda s: True, 0.3, "state up")
+    finally:
+        c.close()
