@@ -24,6 +24,10 @@ VELOCITY_SETPOINT frame with a nonzero setpoint. Reported (p50, p99, max in ms):
 - ``api_to_accept``: t_send -> the supervisor's accept (the request's way in);
 - ``tick_wait``: accept -> the step that carried it (waiting for the tick);
 - ``not_waiting``: api_to_frame less tick_wait (what is not the tick's period);
+- ``process_to_frame`` / ``process_to_accept`` / ``process_round_trip``: the same from a
+  ``RobotClient`` in a process of its own (this file with ``--child-client``: teleop and policies
+  are other processes on the robot), its instant of sending read on CLOCK_MONOTONIC as the taps
+  are; after the in-process client's lease is released;
 - ``direct_to_frame``: ``RobotRuntime.submit`` -> frame (no network), the same way;
 - ``reference_zmq_echo``: a DEALER -> ROUTER echo of a request's bytes on 127.0.0.1 (the floor of
   one ZeroMQ round trip); ``api_round_trip``: the client's request -> its reply.
@@ -167,7 +171,7 @@ class Taps:
                 self.cond.wait(0.005)
 
 
-def one_path(taps: Taps, send: Callable[[float], None], n: int, period_s: float,
+def one_path(taps: Taps, send: Callable[[float], float | None], n: int, period_s: float,
              rng: random.Random, recover: Callable[[], None]) -> dict[str, list[Any]]:
     """``n`` samples; a command refused (the base faulted: on a loaded machine its feedback can
     go stale) is counted in ``faults``, the base reset and enabled again (``recover``)."""
@@ -187,7 +191,8 @@ def one_path(taps: Taps, send: Callable[[float], None], n: int, period_s: float,
     return out
 
 
-def sample(taps: Taps, send: Callable[[float], None], period_s: float, rng: random.Random,
+def sample(taps: Taps, send: Callable[[float], float | None], period_s: float,
+           rng: random.Random,
            out: dict[str, list[Any]]) -> bool:
     """One command from rest to its first frame; False when a frame did not come (missed)."""
     send(0.0)
@@ -199,7 +204,9 @@ def sample(taps: Taps, send: Callable[[float], None], period_s: float, rng: rand
         return False
     time.sleep(rng.uniform(0.0, period_s))  # not in step with the base's tick
     t0 = time.monotonic()
-    send(SPEED_MPS)
+    sent_at = send(SPEED_MPS)  # a client in another process says when it sent
+    if sent_at is not None:
+        t0 = sent_at
     first = taps.wait(lambda t=t0: next((ft for ft, v in taps.drive_setpoints_after(t)
                                          if v != 0.0), None), 1.0)
     if first is None:
@@ -214,6 +221,70 @@ def sample(taps: Taps, send: Callable[[float], None], period_s: float, rng: rand
         out["tick_wait"].append(wait)
         out["not_waiting"].append(first - t0 - wait)
     return True
+
+
+def client_child(endpoints_json: str) -> int:
+    """``--child-client``: the client in a process of its own (as teleop or a policy is on the
+    robot). A line ``v`` on stdin: ``base_velocity(v, 0, 0)``, then the instant just before it
+    (CLOCK_MONOTONIC, the same clock as the parent's taps) and the round trip on stdout; ``reset``
+    resets and enables the base; end of input ends it."""
+    eps = json.loads(endpoints_json)
+    with RobotClient("127.0.0.1", endpoints=eps, timeout_s=2.0) as client:
+        client.acquire("cli", ["base"], timeout_s=2.0)
+        print("ready", flush=True)
+        for line in sys.stdin:
+            word = line.strip()
+            try:
+                if word == "reset":
+                    client.reset()
+                    client.enable(["base"])
+                    print("ok", flush=True)
+                    continue
+                t0 = time.monotonic()
+                client.base_velocity(float(word), 0.0, 0.0)
+                print(f"{t0!r} {time.monotonic() - t0!r}", flush=True)
+            except ClientError as e:
+                print(f"error {str(e)[:160]}", flush=True)
+    return 0
+
+
+class ChildClient:
+    """The parent's end of :func:`client_child`."""
+
+    def __init__(self, endpoints: dict[str, str]) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).resolve()), "--child-client",
+             json.dumps(endpoints)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        if self._line() != "ready":
+            raise SystemExit("the client process did not start")
+        self.round_trips: list[float] = []
+
+    def _line(self) -> str:
+        assert self.proc.stdout is not None
+        return self.proc.stdout.readline().strip()
+
+    def _ask(self, word: str) -> str:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(word + "\n")
+        self.proc.stdin.flush()
+        reply = self._line()
+        if reply.startswith("error"):
+            raise ClientError(reply[6:])
+        return reply
+
+    def send(self, v: float) -> float:
+        t0, rt = (float(x) for x in self._ask(repr(v)).split())
+        self.round_trips.append(rt)
+        return t0
+
+    def recover(self) -> None:
+        time.sleep(0.2)
+        self._ask("reset")
+
+    def close(self) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        self.proc.wait(10)
 
 
 def zmq_echo(iterations: int, payload: list[bytes]) -> list[float]:
@@ -336,18 +407,30 @@ def run(n: int, tick_only: bool, seed: int) -> dict[str, Any]:
                     client.base_velocity(0.0, 0.0, 0.0)
                 except ClientError:
                     pass  # the base faulted meanwhile: it is in its stop anyway
+            # The same from a client process of its own (its lease once the one above is gone).
+            child = ChildClient(dict(eps))
+            try:
+                other = one_path(taps, child.send, n, period, rng, child.recover)
+                child.send(0.0)
+            finally:
+                child.close()
             out.update({
                 "api_to_frame": stats_ms(api["to_frame"]),
                 "api_to_accept": stats_ms(api["to_accept"]),
                 "tick_wait": stats_ms(api["tick_wait"]),
                 "not_waiting": stats_ms(api["not_waiting"]),
                 "api_round_trip": stats_ms(rts),
+                "process_to_frame": stats_ms(other["to_frame"]),
+                "process_to_accept": stats_ms(other["to_accept"]),
+                "process_round_trip": stats_ms(child.round_trips),
                 "direct_to_frame": stats_ms(direct["to_frame"]),
                 "direct_not_waiting": stats_ms(direct["not_waiting"]),
                 "reference_zmq_echo": stats_ms(echo),
-                "missed": {"api": len(api["missed"]), "direct": len(direct["missed"])},
+                "missed": {"api": len(api["missed"]), "direct": len(direct["missed"]),
+                           "process": len(other["missed"])},
                 "faults": {"api": len(api["faults"]), "direct": len(direct["faults"]),
-                           "first": (api["faults"] + direct["faults"])[:3]},
+                           "process": len(other["faults"]),
+                           "first": (api["faults"] + direct["faults"] + other["faults"])[:3]},
                 "step_on_arrival": sorted(server.link.step_on_arrival),
                 "loadavg_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
             })
@@ -364,7 +447,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--tick-only", action="store_true",
                     help="network commands wait for the base's tick (no stepping on arrival)")
+    ap.add_argument("--child-client", metavar="ENDPOINTS", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.child_client:
+        return client_child(args.child_client)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the simulator is stopped too
     out = run(args.commands, args.tick_only, args.seed)
     if args.json:
