@@ -51,7 +51,6 @@ import json
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -293,13 +292,10 @@ def measure(pids: dict[str, int], seconds: float, work: Any = None,
 
 # -- the run -------------------------------------------------------------------------------------
 def free_ports(n: int) -> list[int]:
-    socks = [socket.socket() for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
+    """Ports outside the kernel's ephemeral range (``yor sim``, started next, binds port 0)."""
+    from hil_sim.remote_checks import free_ports as outside_ephemeral
+
+    return outside_ephemeral(n)
 
 
 def config_with_ports(tmp: Path, ports: list[int], mapping: str = "process") -> Path:

@@ -221,7 +221,7 @@ def cmd_demo_hold(args: argparse.Namespace) -> int:
     from hil_sim.hold_demo import hold_lines, run_hold_demo
 
     r = run_hold_demo(say=progress(not args.json), seed=args.seed, with_lift=args.with_lift,
-                      keep=args.keep)
+                      keep=args.keep, reach=args.reach)
     obj = r.to_dict()
     emit(args, obj, "\n".join(hold_lines(obj)))
     return EXIT_OK if r.ok else EXIT_FAIL
@@ -636,6 +636,9 @@ def register(sub: Subparsers) -> None:
     add_common(dh)
     dh.add_argument("--seed", type=int, default=0, help="plant and SLAM noise seed (default 0)")
     dh.add_argument("--with-lift", action="store_true", help="the lift rising 4 cm meanwhile")
+    dh.add_argument("--reach", action="store_true",
+                    help="then a world target 40 cm to the side, reached by the whole body "
+                         "(arm_pose_world)")
     dh.add_argument("--keep", action="store_true",
                     help="keep the working directory (configuration, logs) and print its path")
     dh.set_defaults(func=cmd_demo_hold)

@@ -21,7 +21,18 @@ loop), and this process as the client. The steps:
    when the hold began, per arm held, and per phase), ``ee_world_rotation_deg`` (the largest
    rotation), ``base_travel_m`` (the base's true path length), ``base_rotation_rad`` and
    ``sim_real_time_factor`` (how fast `yor sim`'s world ran: below 0.9 the figure is the loaded
-   simulator's as much as the hold's, said in ``problems``).
+   simulator's as much as the hold's, said in ``problems``), and ``ee_world_deviation_on_plant_mm``
+   (the same with the EE placed on the base and lift plants' pose, :func:`ee_on_plant`: the
+   hold's own error without the MuJoCo world's lag behind the plant);
+5. with ``--reach``: ``arm_pose_world("left", ...)``, a world target ``REACH_SIDE_M`` (40 cm) to
+   the base's left of where the EE is, beyond the arm's reach from where the base stands: the
+   runtime's whole-body reach (base, lift and both arms, the right arm's EE kept where it is in
+   the world) moves the base for it; ``reach`` in the result, on the ground truth: whether and
+   how soon the EE came within ``REACH_TOLERANCE_M`` of the target (``reached``; the run's ``ok``
+   needs it), its distance once the base came to rest (``ee_error_mm``, a problem when beyond
+   the tolerance) and its smallest, the base's travel and the right EE's largest and final
+   distance from where it was, also on the plants' pose (the map frame of the target is the
+   fused pose's: the SLAM's error at the end is in the figure).
 
 The demo's private configuration raises the arms' feedback timeout from 0.05 s to 0.15 s
 (``arm_feedback_timeout_s`` in the result; see ``ARM_FEEDBACK_TIMEOUT_S``). Paper: 16 mm. The
@@ -43,9 +54,10 @@ from typing import Any, Final
 import numpy as np
 
 from hil_sim.remote_demo import RemoteDemo, _cleanup, _sigterm_raises
-from hil_sim.remote_procs import RemoteDemoError, acquire, quat_down
+from hil_sim.remote_procs import RemoteDemoError, _pose7, acquire, quat_down
 
-__all__ = ["GOAL_MM", "HoldResult", "arm_timeout_template", "hold_lines", "run_hold_demo"]
+__all__ = ["GOAL_MM", "HoldResult", "arm_timeout_template", "ee_on_plant", "hold_lines",
+           "run_hold_demo"]
 
 GOAL_MM: Final[float] = 10.0
 HOME_LIFT_TOP: Final[tuple[float, float, float]] = (0.30, 0.25, -0.10)
@@ -64,6 +76,13 @@ SHIPPED_ARM_FEEDBACK_TIMEOUT_S: Final[float] = 0.05
 ARM_FEEDBACK_TIMEOUT_S: Final[float] = 0.15
 LEASE_S: Final[float] = 5.0
 SIM_SLOW_BELOW: Final[float] = 0.9  # see HoldResult.sim_real_time_factor
+# --reach: the world target, this far to the base's left of the EE. From the teleop home the left
+# arm alone reaches ~0.28 m to its side pointing down (ArmIK from the home pose: 0.30 m ->
+# 1.2 mm short, 0.40 m -> 65 mm short), so the base has to move for it.
+REACH_SIDE_M: Final[float] = 0.40
+REACH_TOLERANCE_M: Final[float] = 0.010  # reached: the true EE this close to the target
+REACH_TIMEOUT_S: Final[float] = 45.0
+REACH_STILL_S: Final[float] = 1.0  # came within tolerance, then the base at rest this long: over
 
 
 @dataclass
@@ -74,12 +93,20 @@ class HoldResult:
     arms_held: list[str] = field(default_factory=lambda: ["left"])
     ee_world_deviation_mm: dict[str, float] = field(default_factory=dict)
     ee_world_deviation_p95_mm: dict[str, float] = field(default_factory=dict)
+    # The same with the EE placed on the base and lift plants' pose (ee_on_plant): the hold's own
+    # error without the MuJoCo world's lag behind the plant.
+    ee_world_deviation_on_plant_mm: dict[str, float] = field(default_factory=dict)
     ee_world_rotation_deg: dict[str, float] = field(default_factory=dict)
     phase_deviation_mm: dict[str, float] = field(default_factory=dict)
     base_travel_m: float = 0.0
     base_rotation_rad: float = 0.0
     lift_travel_m: float = 0.0
     hold_ended_early: str = ""
+    # --reach: target_offset_m, reached, seconds_to_reach, ee_error_mm (at the end),
+    # ee_error_min_mm, base_travel_m, right_ee_moved_mm / right_ee_final_mm (the other arm's EE,
+    # kept in the world: its largest distance from where it was, and at the end);
+    # ee_error_on_plant_mm and right_ee_moved_on_plant_mm: the same on the plants' pose.
+    reach: dict[str, Any] = field(default_factory=dict)
     samples: int = 0
     # Simulated seconds of the arms' world per second of the wall clock during the hold: below
     # ~0.9 `yor sim` could not keep up (a loaded machine) and its world lags the base plant, which
@@ -113,6 +140,30 @@ def arm_timeout_template(workdir: Path) -> Path:
     return template
 
 
+_LIFT_TOP_MODEL: list[Any] = []  # the robot's MJCF (for the lift top in the base), loaded once
+
+
+def ee_on_plant(tr: Any, side: str) -> np.ndarray:
+    """The EE's world position with the body where the base plant and the lift plant are (the
+    pose the runtime's odometry and SLAM see): the plant's (x, y, yaw), the lift top above the
+    base at the lift's travel (YOR's MJCF), the EE relative to the lift top as MuJoCo has it
+    (the arm's joints). MuJoCo's own ``ee_world`` puts it on the MuJoCo world's base, which
+    follows the plant a step behind -- while `yor sim` runs below real time, centimetres behind
+    a moving base. At rest the two agree (measured: within 0.4 mm)."""
+    if not _LIFT_TOP_MODEL:
+        from yor_host.arm.model import YorModel
+
+        _LIFT_TOP_MODEL.append(YorModel.load())
+    x, y, yaw = (float(v) for v in tr.base_pose)
+    c, s = math.cos(yaw), math.sin(yaw)
+    world_t_base = np.array([[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, 0.0],
+                             [0.0, 0.0, 0.0, 1.0]])
+    base_t_top = np.eye(4)
+    base_t_top[:3, 3] = _LIFT_TOP_MODEL[0].lift_top_in_base_m(float(tr.lift_height_m))
+    out: np.ndarray = (world_t_base @ base_t_top @ _pose7(tr.ee_lift_top[side]))[:3, 3]
+    return out
+
+
 def _rot_deg(qa: np.ndarray, qb: np.ndarray) -> float:
     d = abs(float(np.dot(qa / np.linalg.norm(qa), qb / np.linalg.norm(qb))))
     return math.degrees(2.0 * math.acos(min(1.0, d)))
@@ -122,8 +173,9 @@ class HoldDemo(RemoteDemo):
     """The demo (module docstring), on :class:`hil_sim.remote_demo.RemoteDemo`'s processes."""
 
     def __init__(self, workdir: Path, say: Callable[[str], None], seed: int = 0,
-                 with_lift: bool = False) -> None:
+                 with_lift: bool = False, reach: bool = False) -> None:
         super().__init__(workdir, say, seed, arm_timeout_template(workdir))
+        self.reach = reach
         # SLAM poses but no depth clouds: a hold needs the fused pose, not the map, and the
         # mapping's CPU (the clouds, the mapper) only loads the 2-core machine the three
         # processes share (a loaded `yor sim` steps its world in bursts, which the EE then
@@ -141,15 +193,18 @@ class HoldDemo(RemoteDemo):
             from yor_client.client import RobotClient
 
             with RobotClient("127.0.0.1", ports=self.ports, timeout_s=2.0) as c:
-                need = ["base", "lift", "arm_left"]
+                need = ["base", "lift", "arm_left"] + (["arm_right"] if self.reach else [])
                 self.enable_all(c, need)
                 self.keeper = acquire(c, need, LEASE_S)
                 self._prepare_pose(c)
                 self._held_run(c)
+                if self.reach:
+                    self._reach(c)
                 self.keeper.stop()
                 c.stop()
                 c.release()
-            r.ok = not r.errors and not r.hold_ended_early
+            r.ok = not r.errors and not r.hold_ended_early and (
+                not self.reach or bool(r.reach.get("reached")))
         except Exception as e:  # reported; the processes are stopped below
             r.errors.append(f"{type(e).__name__}: {e}")
         finally:
@@ -165,6 +220,16 @@ class HoldDemo(RemoteDemo):
             if mm > GOAL_MM:
                 r.problems.append(f"{side} EE moved {mm:.1f} mm in the world (goal <= "
                                   f"{GOAL_MM:g} mm)")
+        if self.reach and r.reach and not r.reach.get("reached"):
+            r.problems.append(f"the whole-body reach did not bring the EE within "
+                              f"{REACH_TOLERANCE_M * 1000:g} mm of its world target in "
+                              f"{REACH_TIMEOUT_S:g} s (closest "
+                              f"{r.reach['ee_error_min_mm']:.1f} mm)")
+        elif self.reach and r.reach and r.reach["ee_error_mm"] > REACH_TOLERANCE_M * 1000:
+            r.problems.append(f"the EE came within {REACH_TOLERANCE_M * 1000:g} mm of its world "
+                              f"target but came to rest {r.reach['ee_error_mm']:.1f} mm from it: "
+                              "the runtime ends the reach at its first step within 5 mm, and the "
+                              "base's stop then begins from the speed it had")
         if r.samples and r.sim_real_time_factor < SIM_SLOW_BELOW:
             r.problems.append(f"`yor sim`'s world ran at {r.sim_real_time_factor:.2f}x real time "
                               "during the hold (a loaded machine): its MuJoCo base then lags the "
@@ -226,6 +291,65 @@ class HoldDemo(RemoteDemo):
             self._send(c, "arm_hold_world", "left", False)
         self._measure(ref, buf, marks)
 
+    def _reach(self, c: Any) -> None:
+        """Step 4 of the module docstring."""
+        assert self.truth is not None
+        r = self.hold
+        tr = self.truth.next()
+        p0 = np.asarray(tr.ee_world["left"][:3])
+        quat = [float(v) for v in tr.ee_world["left"][3:]]
+        right0 = np.asarray(tr.ee_world["right"][:3])
+        yaw = float(tr.base_pose[2])
+        target = p0 + REACH_SIDE_M * np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+        self.say(f"whole-body reach: the left EE to {np.round(target, 3).tolist()} m in the "
+                 f"world, {REACH_SIDE_M * 100:.0f} cm to the base's left")
+        t0 = time.monotonic()
+        came: float | None = None  # when the true EE first came within REACH_TOLERANCE_M
+        still_since: float | None = None
+        with self.truth.record() as buf:
+            self._send(c, "arm_pose_world", "left", target.tolist(), quat)
+            while time.monotonic() - t0 < REACH_TIMEOUT_S:
+                self._check()
+                time.sleep(0.1)
+                if not buf:
+                    continue
+                now, last = buf[-1]
+                err = float(np.linalg.norm(np.asarray(last.ee_world["left"][:3]) - target))
+                if came is None and err < REACH_TOLERANCE_M:
+                    came = now
+                if max(abs(v) for v in last.base_twist) < 0.005:
+                    still_since = now if still_since is None else still_since
+                else:
+                    still_since = None
+                # Over once it came and the base has been at rest since (its stop included).
+                if came is not None and still_since is not None and now - still_since >= \
+                        REACH_STILL_S:
+                    break
+            self._ended_early(c)
+            samples = list(buf)
+        if not samples:
+            raise RemoteDemoError("no ground truth recorded during the reach")
+        errs = np.array([np.linalg.norm(np.asarray(x.ee_world["left"][:3]) - target)
+                         for _t, x in samples]) * 1000.0
+        poses = np.array([x.base_pose for _t, x in samples])
+        right = [float(np.linalg.norm(np.asarray(x.ee_world["right"][:3]) - right0)) * 1000.0
+                 for _t, x in samples]
+        right0_plant = ee_on_plant(tr, "right")
+        right_plant = [float(np.linalg.norm(ee_on_plant(x, "right") - right0_plant)) * 1000.0
+                       for _t, x in samples]
+        target_plant = ee_on_plant(tr, "left") + (target - p0)
+        first = next((t for (t, _x), e in zip(samples, errs, strict=True)
+                      if e < REACH_TOLERANCE_M * 1000.0), None)
+        r.reach = {"target_offset_m": REACH_SIDE_M, "reached": first is not None,
+                   "seconds_to_reach": None if first is None else first - samples[0][0],
+                   "ee_error_mm": float(errs[-1]), "ee_error_min_mm": float(errs.min()),
+                   "base_travel_m": float(np.sum(np.hypot(np.diff(poses[:, 0]),
+                                                          np.diff(poses[:, 1])))),
+                   "right_ee_moved_mm": max(right), "right_ee_final_mm": right[-1],
+                   "ee_error_on_plant_mm": float(np.linalg.norm(
+                       ee_on_plant(samples[-1][1], "left") - target_plant)) * 1000.0,
+                   "right_ee_moved_on_plant_mm": max(right_plant)}
+
     def _ended_early(self, c: Any) -> None:
         s = c.latest
         if s is not None and s.subsystems["arm_left"].state != "enabled":
@@ -247,6 +371,9 @@ class HoldDemo(RemoteDemo):
         r.ee_world_deviation_mm = {"left": float(dev.max())}
         r.ee_world_deviation_p95_mm = {"left": float(np.percentile(dev, 95))}
         r.ee_world_rotation_deg = {"left": float(max(rot))}
+        p0_plant = ee_on_plant(ref, "left")
+        r.ee_world_deviation_on_plant_mm = {"left": max(
+            float(np.linalg.norm(ee_on_plant(tr, "left") - p0_plant)) for _t, tr in buf) * 1000.0}
         ts = np.array([t for t, _tr in buf])
         for (name, t_a), (_next, t_b) in itertools.pairwise(marks):
             sel = dev[(ts >= t_a) & (ts < t_b)]
@@ -264,9 +391,10 @@ class HoldDemo(RemoteDemo):
 
 
 def run_hold_demo(say: Callable[[str], None] = lambda s: None, seed: int = 0,
-                  with_lift: bool = False, keep: bool = False) -> HoldResult:
+                  with_lift: bool = False, keep: bool = False,
+                  reach: bool = False) -> HoldResult:
     wd = Path(tempfile.mkdtemp(prefix="yor-hold-"))
-    demo = HoldDemo(wd, say, seed, with_lift)
+    demo = HoldDemo(wd, say, seed, with_lift, reach)
     try:
         with _sigterm_raises():
             r = demo.run_hold()
@@ -285,8 +413,23 @@ def hold_lines(obj: dict[str, Any]) -> list[str]:
                      f"{obj['ee_world_deviation_p95_mm'][side]:.1f} mm), rotated at most "
                      f"{obj['ee_world_rotation_deg'][side]:.2f} deg; paper {obj['paper_mm']:g} "
                      f"mm, goal <= {obj['goal_mm']:g} mm")
+    for side, mm in obj.get("ee_world_deviation_on_plant_mm", {}).items():
+        lines.append(f"  {side}, the EE placed on the base plant's pose (without the MuJoCo "
+                     f"world's lag): at most {mm:.1f} mm")
     for name, mm in obj["phase_deviation_mm"].items():
         lines.append(f"    {name}: {mm:.1f} mm")
+    if obj.get("reach"):
+        x = obj["reach"]
+        when = ("" if x["seconds_to_reach"] is None else
+                f" within {REACH_TOLERANCE_M * 1000:g} mm after {x['seconds_to_reach']:.1f} s;")
+        lines.append(f"  whole-body reach {x['target_offset_m'] * 100:.0f} cm to the side:{when} "
+                     f"the EE {x['ee_error_mm']:.1f} mm from its world target at the end "
+                     f"(closest {x['ee_error_min_mm']:.1f} mm), the base moved "
+                     f"{x['base_travel_m']:.2f} m, the right EE at most "
+                     f"{x['right_ee_moved_mm']:.1f} mm from where it was "
+                     f"({x['right_ee_final_mm']:.1f} mm at the end); on the base plant's "
+                     f"pose: the EE {x['ee_error_on_plant_mm']:.1f} mm from its target, the "
+                     f"right EE at most {x['right_ee_moved_on_plant_mm']:.1f} mm")
     if obj.get("sim_real_time_factor"):
         lines.append(f"  the simulator's world at {obj['sim_real_time_factor']:.2f}x real time")
     lines += [f"error: {e}" for e in obj["errors"]] + [f"problem: {p}" for p in obj["problems"]]

@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import random
 import re
 import socket
 from collections.abc import Mapping, Sequence
@@ -20,15 +21,47 @@ STOP_WATCH_S: Final[float] = 3.0  # ground truth watched after a kill
 
 
 # -- pure helpers ---------------------------------------------------------------------------------
-def free_ports(n: int, host: str = "127.0.0.1") -> list[int]:
-    """``n`` distinct TCP ports free on ``host`` now (bound together, then released)."""
+EPHEMERAL_RANGE_FILE: Final[str] = "/proc/sys/net/ipv4/ip_local_port_range"
+FIXED_PORTS: Final[tuple[int, int]] = (20000, 32767)  # below Linux's default ephemeral range
+
+
+def ephemeral_range(path: str = EPHEMERAL_RANGE_FILE) -> tuple[int, int]:
+    """The kernel's range for ports bound as 0 (Linux's default 32768..60999 where unreadable)."""
+    try:
+        lo, hi = (int(v) for v in Path(path).read_text().split())
+    except (OSError, ValueError):
+        return (32768, 60999)
+    return (lo, hi)
+
+
+def free_ports(n: int, host: str = "127.0.0.1", *, rng: random.Random | None = None,
+               ephemeral: tuple[int, int] | None = None) -> list[int]:
+    """``n`` distinct TCP ports free on ``host`` now (bound together, then released), outside
+    the kernel's ephemeral range: a process started later that binds port 0 (``yor sim``'s
+    socketcand server, ZeroMQ's random ports) is never given one of them, which it could be
+    given as soon as they were released (seen: `yor demo hold` failing to bind its request port
+    after `yor sim` took it)."""
     if not 1 <= n <= 64:
         raise ValueError(f"free_ports: n = {n} must be 1..64")
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_STREAM) for _ in range(n)]
+    lo_e, hi_e = ephemeral or ephemeral_range()
+    pool = [p for p in range(FIXED_PORTS[0], FIXED_PORTS[1] + 1) if not lo_e <= p <= hi_e]
+    if len(pool) < n:
+        raise ValueError(f"free_ports: fewer than {n} ports in {FIXED_PORTS} outside the "
+                         f"ephemeral range {lo_e}..{hi_e}")
+    pick = (rng or random.Random()).sample(pool, len(pool))
+    socks: list[socket.socket] = []
     try:
-        for s in socks:
-            s.bind((host, 0))
-        return [int(s.getsockname()[1]) for s in socks]
+        for port in pick:
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            try:
+                s.bind((host, port))
+            except OSError:  # in use: the next one
+                s.close()
+                continue
+            socks.append(s)
+            if len(socks) == n:
+                return [int(x.getsockname()[1]) for x in socks]
+        raise OSError(f"free_ports: fewer than {n} free ports on {host} in {FIXED_PORTS}")
     finally:
         for s in socks:
             s.close()

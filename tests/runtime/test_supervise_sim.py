@@ -134,16 +134,11 @@ with RobotClient("127.0.0.1", ports=ports, timeout_s=2.0) as c:
 
 
 def _free_ports(n: int) -> list[int]:
-    import socket
+    """Ports outside the kernel's ephemeral range (hil_sim.remote_checks.free_ports): the
+    simulator started next binds its own sockets to port 0 and could be given one of ours."""
+    from hil_sim.remote_checks import free_ports
 
-    socks = [socket.socket() for _ in range(n)]
-    try:
-        for s in socks:
-            s.bind(("127.0.0.1", 0))
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
+    return free_ports(n)
 
 
 def _config_dir(tmp_path: Path) -> tuple[Path, dict[str, int]]:

@@ -10,11 +10,19 @@ from types import SimpleNamespace
 import pytest
 
 from hil_sim.hold_demo import SIM_SLOW_BELOW, HoldDemo, hold_lines
+from yor_host.arm.model import YorModel
+
+TRAVEL_M = 0.36
+TOP = YorModel.load().lift_top_in_base_m(TRAVEL_M)
 
 
 def _truth(t: float, sim_t: float, ee_y: float, base_y: float) -> SimpleNamespace:
+    """The EE at (0.5, ee_y, 0.9) in the world, in both frames (MuJoCo's world and, relative to
+    the lift top, on the base plant's pose), the base at (0, base_y, 0)."""
+    rel = [0.5 - TOP[0], ee_y - base_y - TOP[1], 0.9 - TOP[2], 1.0, 0.0, 0.0, 0.0]
     return SimpleNamespace(ee_world={"left": [0.5, ee_y, 0.9, 1.0, 0.0, 0.0, 0.0]},
-                           base_pose=[0.0, base_y, 0.0], lift_height_m=1.0, sim_time_s=sim_t)
+                           ee_lift_top={"left": rel}, base_pose=[0.0, base_y, 0.0],
+                           lift_height_m=TRAVEL_M, sim_time_s=sim_t)
 
 
 @pytest.mark.parametrize("rate", [1.0, 0.4])
@@ -28,6 +36,7 @@ def test_the_figures_and_a_slow_simulator_said(tmp_path: Path, rate: float) -> N
     demo._measure(ref, buf, marks)
     r = demo.hold
     assert r.ee_world_deviation_mm["left"] == pytest.approx(5.94, abs=0.01)
+    assert r.ee_world_deviation_on_plant_mm["left"] == pytest.approx(5.94, abs=0.01)
     assert r.phase_deviation_mm["right"] == pytest.approx(5.94, abs=0.01)
     assert r.phase_deviation_mm["back_left"] == pytest.approx(0.0, abs=1e-9)
     assert r.base_travel_m == pytest.approx(0.16, abs=1e-9)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import random
 import socket
 import subprocess
 import sys
@@ -36,6 +37,31 @@ def test_free_ports_are_distinct_and_bindable_on_both_loopback_addresses() -> No
                 s.close()
     with pytest.raises(ValueError, match=r"1\.\.64"):
         rd.free_ports(0)
+
+
+def test_free_ports_are_outside_the_ephemeral_range_and_skip_ports_in_use() -> None:
+    lo, hi = rd.ephemeral_range()
+    for _ in range(20):
+        assert all(not lo <= p <= hi for p in rd.free_ports(3))
+    held = socket.socket()  # a port of the fixed range in use: the first one tried, skipped
+    for port in range(rd.FIXED_PORTS[0], rd.FIXED_PORTS[1]):
+        try:
+            held.bind(("127.0.0.1", port))
+            break
+        except OSError:
+            continue
+
+    class HeldFirst(random.Random):
+        def sample(self, population: Any, k: int, **_: Any) -> list[int]:
+            return [port, *(p for p in population if p != port)][:k]
+
+    try:
+        ports = rd.free_ports(3, rng=HeldFirst())
+        assert port not in ports and len(set(ports)) == 3
+    finally:
+        held.close()
+    with pytest.raises(ValueError, match="ephemeral range"):
+        rd.free_ports(3, ephemeral=(1, 65535))
 
 
 def test_the_config_dir_has_its_own_api_ports_bind_curve_and_a_calibrated_base(
