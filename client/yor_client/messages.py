@@ -430,6 +430,8 @@ class Measured(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     arms: dict[str, ArmState] = {}
     grippers: dict[str, GripperState] = {}
     nav: NavStatus | None = None
+    world_holds: list[Side] = []
+    reaching: list[Side] = []
 
 
 class RobotState(_Msg, tag="state"):
@@ -447,6 +449,12 @@ class RobotState(_Msg, tag="state"):
     arms: dict[str, ArmState] = {}
     grippers: dict[str, GripperState] = {}
     nav: NavStatus | None = None
+    world_holds: list[Side] = []
+    """The arms whose EE the runtime holds in the world now (``arm_hold_world``): an arm leaves
+    it when the hold ends for any reason -- asked, replaced, or a held target refused."""
+    reaching: list[Side] = []
+    """The arms with a whole-body world target now (``arm_pose_world``): empty again once the
+    reach ended (reached, given up, replaced); the runtime's events say why."""
 
 
 # -- limits ------------------------------------------------------------------------------------

@@ -325,7 +325,7 @@ class HoldDemo(RemoteDemo):
                 if came is not None and still_since is not None and now - still_since >= \
                         REACH_STILL_S:
                     break
-            self._ended_early(c)
+            self._ended_early(c, holding=False)
             samples = list(buf)
         if not samples:
             raise RemoteDemoError("no ground truth recorded during the reach")
@@ -350,12 +350,19 @@ class HoldDemo(RemoteDemo):
                        ee_on_plant(samples[-1][1], "left") - target_plant)) * 1000.0,
                    "right_ee_moved_on_plant_mm": max(right_plant)}
 
-    def _ended_early(self, c: Any) -> None:
+    def _ended_early(self, c: Any, holding: bool = True) -> None:
+        """The left arm still enabled, and (``holding``) its world hold still running: the
+        state's ``world_holds`` (a held target refused ends it, the arm enabled)."""
         s = c.latest
         if s is not None and s.subsystems["arm_left"].state != "enabled":
             self.hold.hold_ended_early = (f"arm_left {s.subsystems['arm_left'].state}: "
                                           f"{s.subsystems['arm_left'].latched}")
-            raise RemoteDemoError(f"the hold ended early: {self.hold.hold_ended_early}")
+        elif holding and s is not None and "left" not in s.world_holds:
+            self.hold.hold_ended_early = ("the runtime's world hold of the left EE ended (a held "
+                                          "target refused: the supervise log says why)")
+        else:
+            return
+        raise RemoteDemoError(f"the hold ended early: {self.hold.hold_ended_early}")
 
     def _measure(self, ref: Any, buf: list[tuple[float, Any]],
                  marks: list[tuple[str, float]]) -> None:

@@ -95,6 +95,18 @@ def test_state_and_reply_round_trip() -> None:
     assert m.decode_reply(m.encode(r)) == r
 
 
+def test_the_state_says_which_arms_are_held_in_the_world_and_which_reach() -> None:
+    s = _state()
+    assert s.world_holds == [] and s.reaching == []  # by default: none
+    s.world_holds, s.reaching = ["left"], ["right"]
+    back = m.decode_state(m.encode(s))
+    assert back.world_holds == ["left"] and back.reaching == ["right"]
+    bad = msgspec.msgpack.decode(m.encode(s)[0])
+    bad["world_holds"] = ["middle"]
+    with pytest.raises(MessageError, match="world_holds"):
+        m.decode_state([msgspec.msgpack.encode(bad), *m.encode(s)[1:]])
+
+
 def _refused(frames: list[bytes]) -> MessageError:
     with pytest.raises(MessageError) as info:
         m.decode_request(frames)

@@ -57,3 +57,21 @@ def test_the_state_message_read_directly_equals_the_snapshots_byte_for_byte() ->
     finally:
         rt.stop()
         devs.close()
+
+
+def test_the_state_message_lists_the_world_holds_and_the_reach_the_runtime_runs() -> None:
+    """What a client needs to see that a hold or a reach ended (a held target refused, a reach
+    given up): the runtime's own lists, on both of the state message's paths."""
+    from types import SimpleNamespace
+
+    from yor_host.api.runtime_link import measured_from
+
+    rt = SimpleNamespace(nav_stack=None, holds=SimpleNamespace(holding=("left",)),
+                         reach=SimpleNamespace(active=("left", "right")))
+    got = measured_from(rt, (None, None, None, {}, {}))  # type: ignore[arg-type]
+    assert got.world_holds == ["left"] and got.reaching == ["left", "right"]
+    rt.holds.holding, rt.reach.active = (), ()
+    got = measured_from(rt, (None, None, None, {}, {}))  # type: ignore[arg-type]
+    assert got.world_holds == [] and got.reaching == []
+    ref = measured_of(rt, {"nav": None})  # type: ignore[arg-type]  # the snapshot's path
+    assert ref.world_holds == [] and ref.reaching == []

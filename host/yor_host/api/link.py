@@ -331,7 +331,8 @@ class SupervisorLink:
         self._seq += 1
         return RobotState(stamp_s=now, seq=self._seq, estopped=estopped, estop_reason=reason,
                           subsystems=subs, lift=measured.lift, base=measured.base,
-                          arms=measured.arms, grippers=measured.grippers, nav=measured.nav)
+                          arms=measured.arms, grippers=measured.grippers, nav=measured.nav,
+                          world_holds=measured.world_holds, reaching=measured.reaching)
 
 
 def _float_list(values: Any) -> list[float]:

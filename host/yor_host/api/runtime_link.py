@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, Literal
 
 import numpy as np
 from yor_client.messages import (
@@ -175,6 +175,11 @@ class RuntimeLink(SupervisorLink):
         return self._robot_state(view, measured_from(self.runtime, inner))
 
 
+def _sides(names: Sequence[str]) -> list[Literal["left", "right"]]:
+    """The state message's arm sides of ``names`` (the holds' and the reach's arms)."""
+    return [n for n in names if n == "left" or n == "right"]  # type: ignore[misc]
+
+
 def _pose2(p: Mapping[str, float] | None) -> Pose2 | None:
     return None if p is None else Pose2(p["x_m"], p["y_m"], p["theta_rad"])
 
@@ -246,7 +251,9 @@ def measured_of(runtime: RobotRuntime, st: Mapping[str, Any] | None = None, *,
         if g is not None and g.get("position_rad") is not None and g.get("effort_ma") is not None:
             grippers[side] = GripperState(position_rad=float(g["position_rad"]),
                                           current_ma=float(g["effort_ma"]))
-    return Measured(lift=lift, base=base, arms=arms, grippers=grippers, nav=_nav(st.get("nav")))
+    return Measured(lift=lift, base=base, arms=arms, grippers=grippers, nav=_nav(st.get("nav")),
+                    world_holds=_sides(runtime.holds.holding),
+                    reaching=_sides(runtime.reach.active))
 
 
 def _arm_of(a: Mapping[str, Any]) -> ArmState | None:
@@ -313,7 +320,9 @@ def measured_from(runtime: RobotRuntime, inner: _Inner) -> Measured:
         fused = None if p is None else Pose2(p.x, p.y, p.theta)
         base = BaseState(odom=odom, fused=fused, vx_mps=twist[0], vy_mps=twist[1],
                          omega_radps=twist[2])
-    return Measured(lift=lift, base=base, arms=arms, grippers=grippers, nav=nav)
+    return Measured(lift=lift, base=base, arms=arms, grippers=grippers, nav=nav,
+                    world_holds=_sides(runtime.holds.holding),
+                    reaching=_sides(runtime.reach.active))
 
 
 _NO_NAV: Final[str] = "no navigation configured in this runtime"
