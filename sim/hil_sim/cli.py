@@ -635,7 +635,8 @@ def register(sub: Subparsers) -> None:
                                       "truth)")
     add_common(dh)
     dh.add_argument("--seed", type=int, default=0, help="plant and SLAM noise seed (default 0)")
-    dh.add_argument("--with-lift", action="store_true", help="the lift rising 4 cm meanwhile")
+    dh.add_argument("--with-lift", action="store_true",
+                    help="the lift asked up at 2 cm/s meanwhile")
     dh.add_argument("--reach", action="store_true",
                     help="then a world target 40 cm to the side, reached by the whole body "
                          "(arm_pose_world)")

@@ -14,8 +14,9 @@ loop), and this process as the client. The steps:
    at 0.80 m the home pose was in the table and the arm pressed on it, short of its home);
 2. ``arm_hold_world("left")``: the EE's world pose fixed by the runtime;
 3. the base, by velocity commands: 16 cm to its right and back (8 cm/s), then 0.4 rad to the
-   left and back (0.2 rad/s); with ``--with-lift`` the lift rises 4 cm (2 cm/s) during the second
-   sideways move;
+   left and back (0.2 rad/s); with ``--with-lift`` the lift is asked up at 2 cm/s for the 2 s of
+   the second sideways move (it rises ~2.6 cm: above the highest travel seen since homing the
+   firmware moves no faster than its homing speed, ~12 mm/s);
 4. the hold ended; the result from the simulator's ground truth (the EE site in the world, at
    the simulator's rate): ``ee_world_deviation_mm`` (the largest distance from where the EE was
    when the hold began, per arm held, and per phase), ``ee_world_rotation_deg`` (the largest
