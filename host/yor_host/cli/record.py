@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -47,50 +46,6 @@ from yor_host.cli.remote import _client, _connection, _remote
 
 MAX_SECONDS = 3600.0
 SIZES_PX = (64, 4096)
-
-
-class ImageSubscriber:
-    """The latest image of one camera's image topic, kept by a thread (``latest``: (H, W, 3)
-    uint8 or None before the first)."""
-
-    def __init__(self, name: str, url: str) -> None:
-        import zmq
-
-        from yor_host.camera.process import IMAGE_TOPIC
-
-        self.name, self.url = name, url
-        self.latest: Any = None
-        self.received_at = 0.0  # time.monotonic() of the latest
-        self.received = 0
-        sock: Any = zmq.Context.instance().socket(zmq.SUB)
-        sock.linger = 0
-        sock.rcvhwm = 4
-        sock.setsockopt(zmq.SUBSCRIBE, IMAGE_TOPIC)
-        sock.connect(url)
-        self._sock = sock
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"yor-record-{name}",
-                                        daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        from yor_host.camera.process import decode_image
-
-        while not self._stop.is_set():
-            if not self._sock.poll(50):
-                continue
-            frames = self._sock.recv_multipart()
-            try:
-                _, img = decode_image(frames)
-            except (ValueError, KeyError, TypeError, IndexError):
-                continue  # not an image message: skipped
-            self.latest, self.received_at = img, time.monotonic()
-            self.received += 1
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self._sock.close(linger=0)
 
 
 # -- the simulator's cameras (sim/hil_sim/cameras.py, `yor sim --cameras`) --
@@ -148,6 +103,7 @@ def _line(obj: dict[str, Any]) -> str:
 
 @_remote
 def cmd_record(args: argparse.Namespace) -> int:
+    from yor_host.camera.subscriber import ImageSubscriber
     from yor_host.record import RecordError
     from yor_host.record.dataset import DatasetWriter, yor_features
     from yor_host.record.recorder import Recorder

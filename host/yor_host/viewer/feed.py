@@ -13,7 +13,7 @@ due meanwhile are dropped, never queued (the loop's overruns and missed periods 
 the ground truth is offered by the simulator's world thread as the newest snapshot only (an
 assignment: it never waits), and the sampler logs the newest one when it runs. Camera images
 come from the cameras' image topics (a ZeroMQ SUB per camera keeping the newest image,
-:class:`yor_host.cli.record.ImageSubscriber`), never from the control path.
+:class:`yor_host.camera.subscriber.ImageSubscriber`), never from the control path.
 
 What it cost is in :attr:`Feed.cpu_s` (this thread's CPU time, ``time.thread_time``) and the
 loop's statistics; :meth:`Feed.summary` is one line for the command's end.
@@ -48,7 +48,7 @@ class ImageTopics:
     arrived since the previous call."""
 
     def __init__(self, urls: Mapping[str, str]) -> None:
-        from yor_host.cli.record import ImageSubscriber
+        from yor_host.camera.subscriber import ImageSubscriber
 
         self._subs = [ImageSubscriber(name, url) for name, url in urls.items()]
         self._seen = {s.name: 0 for s in self._subs}
