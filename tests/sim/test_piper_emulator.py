@@ -22,6 +22,7 @@ from hil_sim.piper import (
     EmulatedArmsThread,
     PiperEmulatorError,
 )
+from hil_sim.piper.arm import LIMIT_SOFTNESS_RAD
 from yor_host.arm.model import Arm, YorModel
 from yor_host.hal import piper_frames as pf
 from yor_host.hal.piper import PiperDriver
@@ -411,6 +412,21 @@ def test_joint_mode_target_beyond_limits_is_clamped_and_reported(rig: Rig) -> No
     rig.left.send_joint_targets(rig.t, list(rig.q()))  # an in-range target clears it
     rig.run(0.05)
     assert rig.left.state.arm_status == pf.ArmStatus.NORMAL
+
+
+def test_a_joint_resting_on_its_end_within_the_constraints_softness_sets_no_limit_bit(
+        rig: Rig) -> None:
+    """MuJoCo's joint limit is soft: an unpowered wrist on its end stop rests a few mrad past the
+    range (seen: -1.222 rad against -1.22), where a real joint's stop holds it; that is not the
+    firmware's angle limit. Past the softness it is."""
+    emu = rig.emu["left"]
+    q = np.zeros(6)
+    q[4] = emu.limits_lo[4] - 0.002
+    assert not emu.joint_limit_flags(q).any()
+    q[4] = emu.limits_lo[4] - LIMIT_SOFTNESS_RAD * 1.01
+    assert list(emu.joint_limit_flags(q)) == [False, False, False, False, True, False]
+    q[4] = emu.limits_hi[4] + LIMIT_SOFTNESS_RAD * 1.01
+    assert list(emu.joint_limit_flags(q)) == [False, False, False, False, True, False]
 
 
 def test_joint_beyond_its_range_sets_the_limit_bit(rig: Rig) -> None:

@@ -97,6 +97,11 @@ ARM_JOINT_LIMITS_RAD: Final[tuple[tuple[float, float], ...]] = tuple(
 
 # Viscous damping of a disabled / e-stopped joint [N*m*s/rad] [estimate]: the real arm falls,
 # damped; with these the home-pose arm takes on the order of a second to fold.
+# How far past its range a joint may rest before the emulated arm reports its angle limit: the
+# softness of MuJoCo's limit constraint (measured: the unpowered left wrist of `yor sim`'s start
+# pose resting on its end at -1.222 rad, range -1.22, which latched "joint 5 angle limit" on
+# every start of `yor supervise --sim`).
+LIMIT_SOFTNESS_RAD: Final[float] = 0.01
 DISABLED_DAMPING: Final[tuple[float, ...]] = (2.0, 2.0, 2.0, 0.3, 0.3, 0.3)
 # The emulated firmware's joint-mode PD (per joint) [project choice, not the vendor's gains].
 J_MODE_KP: Final[tuple[float, ...]] = (150.0, 150.0, 150.0, 50.0, 50.0, 50.0)
@@ -427,8 +432,13 @@ class EmulatedPiper:
         return int(pf.ArmStatus.NORMAL)
 
     def joint_limit_flags(self, q: FloatArray | None = None) -> npt.NDArray[np.bool_]:
+        """The status frame's angle-limit bits: a joint beyond its range by more than
+        ``LIMIT_SOFTNESS_RAD`` (MuJoCo's joint-limit constraint is soft: a joint pressed against
+        its end, e.g. an unpowered wrist under gravity, rests a few mrad past it, where the
+        real joint's stop holds it at its limit)."""
         qq = self.world.q(self.arm) if q is None else q
-        flags: npt.NDArray[np.bool_] = (qq < self.limits_lo) | (qq > self.limits_hi)
+        tol = LIMIT_SOFTNESS_RAD
+        flags: npt.NDArray[np.bool_] = (qq < self.limits_lo - tol) | (qq > self.limits_hi + tol)
         return flags
 
     def _is_due(self, name: str, now_s: float) -> bool:
