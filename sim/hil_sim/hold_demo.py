@@ -43,6 +43,7 @@ step done, no error); ``problems`` lists a deviation above the goal.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import tempfile
@@ -141,7 +142,12 @@ def arm_timeout_template(workdir: Path) -> Path:
     return template
 
 
-_LIFT_TOP_MODEL: list[Any] = []  # the robot's MJCF (for the lift top in the base), loaded once
+@functools.cache
+def _lift_top_in_base_m() -> Callable[[float], np.ndarray]:
+    """YOR's MJCF's lift top in the base frame at a travel (the model loaded once)."""
+    from yor_host.arm.model import YorModel
+
+    return YorModel.load().lift_top_in_base_m
 
 
 def ee_on_plant(tr: Any, side: str) -> np.ndarray:
@@ -151,18 +157,18 @@ def ee_on_plant(tr: Any, side: str) -> np.ndarray:
     (the arm's joints). MuJoCo's own ``ee_world`` puts it on the MuJoCo world's base, which
     follows the plant a step behind -- while `yor sim` runs below real time, centimetres behind
     a moving base. At rest the two agree (measured: within 0.4 mm)."""
-    if not _LIFT_TOP_MODEL:
-        from yor_host.arm.model import YorModel
+    from yor_host.arm.world_hold import world_t_base
 
-        _LIFT_TOP_MODEL.append(YorModel.load())
     x, y, yaw = (float(v) for v in tr.base_pose)
-    c, s = math.cos(yaw), math.sin(yaw)
-    world_t_base = np.array([[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, 0.0],
-                             [0.0, 0.0, 0.0, 1.0]])
     base_t_top = np.eye(4)
-    base_t_top[:3, 3] = _LIFT_TOP_MODEL[0].lift_top_in_base_m(float(tr.lift_height_m))
-    out: np.ndarray = (world_t_base @ base_t_top @ _pose7(tr.ee_lift_top[side]))[:3, 3]
+    base_t_top[:3, 3] = _lift_top_in_base_m()(float(tr.lift_height_m))
+    out: np.ndarray = (world_t_base(x, y, yaw) @ base_t_top @ _pose7(tr.ee_lift_top[side]))[:3, 3]
     return out
+
+
+def _path_length_m(poses: np.ndarray) -> float:
+    """The length of the planar path through ``poses`` ((N, 3): x, y, yaw)."""
+    return float(np.sum(np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))))
 
 
 def _rot_deg(qa: np.ndarray, qb: np.ndarray) -> float:
@@ -293,7 +299,7 @@ class HoldDemo(RemoteDemo):
         self._measure(ref, buf, marks)
 
     def _reach(self, c: Any) -> None:
-        """Step 4 of the module docstring."""
+        """Step 5 of the module docstring."""
         assert self.truth is not None
         r = self.hold
         tr = self.truth.next()
@@ -344,8 +350,7 @@ class HoldDemo(RemoteDemo):
         r.reach = {"target_offset_m": REACH_SIDE_M, "reached": first is not None,
                    "seconds_to_reach": None if first is None else first - samples[0][0],
                    "ee_error_mm": float(errs[-1]), "ee_error_min_mm": float(errs.min()),
-                   "base_travel_m": float(np.sum(np.hypot(np.diff(poses[:, 0]),
-                                                          np.diff(poses[:, 1])))),
+                   "base_travel_m": _path_length_m(poses),
                    "right_ee_moved_mm": max(right), "right_ee_final_mm": right[-1],
                    "ee_error_on_plant_mm": float(np.linalg.norm(
                        ee_on_plant(samples[-1][1], "left") - target_plant)) * 1000.0,
@@ -388,7 +393,7 @@ class HoldDemo(RemoteDemo):
             if sel.size:
                 r.phase_deviation_mm[name] = float(sel.max())
         poses = np.array([tr.base_pose for _t, tr in buf])
-        r.base_travel_m = float(np.sum(np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))))
+        r.base_travel_m = _path_length_m(poses)
         yaw = np.unwrap(poses[:, 2])
         r.base_rotation_rad = float(np.sum(np.abs(np.diff(yaw))))
         lifts = np.array([tr.lift_height_m for _t, tr in buf])
