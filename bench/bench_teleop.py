@@ -17,8 +17,9 @@ The lift homed and raised to 1.00 m (at its bottom end the teleop home pose is i
 table), the left arm homed, its clutch engaged at rest; then per event: the arm at rest (its MIT
 frames steady), a random wait, the controller moved 1 cm (alternately forward and back) and
 published at once (``t_event``, just before the publish); the first MIT frame of any joint
-whose position or velocity reference differs from the steady frames is the response
-(``t_frame``).
+whose position reference, velocity reference or feed-forward torque differs from the steady
+frames is the response (``t_frame``; the torque carries the reference's acceleration, M(q) qdd,
+from the tick the new plan starts).
 
 - ``event_to_mit_frame``: t_event -> t_frame (p50, p99, max): the ZeroMQ hop to the teleop
   client, its step (the retargeting), the ``arm_pose`` request over the network interface, the
@@ -56,10 +57,15 @@ from yor_client.teleop.mapping import QuestMapper, TeleopLimits, quat_down  # no
 from yor_client.teleop.session import TeleopSession, run  # noqa: E402
 from yor_client.teleop.sources import QuestSubscriber  # noqa: E402
 
-from hil_sim.teleop_demo import MitWatch, ScriptedHeadset, operator_hand  # noqa: E402
+from hil_sim.teleop_demo import (  # noqa: E402
+    MitWatch,
+    ScriptedHeadset,
+    mit_response,
+    operator_hand,
+)
 from yor_host.config import load_config  # noqa: E402
 from yor_host.config.loader import with_overrides  # noqa: E402
-from yor_host.hal.piper_frames import ID_MIT_CTRL, unpack_mit  # noqa: E402
+from yor_host.hal.piper_frames import ID_MIT_CTRL  # noqa: E402
 from yor_host.runtime.endpoints import read_sim_endpoints  # noqa: E402
 from yor_host.runtime.robot import RobotRuntime  # noqa: E402
 
@@ -81,8 +87,7 @@ class MitTap(MitWatch):
             r = send(msg, timeout)
             j = ids.get(msg.arbitration_id)
             if j is not None:
-                q_u, qd_u, *_ = unpack_mit(bytes(msg.data))
-                self.feed(time.monotonic(), j, (q_u, qd_u))
+                self.feed(time.monotonic(), j, mit_response(bytes(msg.data)))
             return r
 
         bus.send = tapped  # type: ignore[method-assign]

@@ -13,8 +13,10 @@ Figures, from injection:
   detection: no host is left, and the PiPER has no link watchdog (it keeps applying its newest
   MIT command per joint); the column stays empty and the trial is judged on what the arm does;
 - stop: an arm's stop is a hold (stiffness + gravity), so "stopped" means the world's true joint
-  speeds are all below ``REST_RADPS`` (0.02 rad/s); once stopped, a joint speed above
-  ``MOVED_RADPS`` while the fault lasts is "moved while faulted";
+  speeds stay below ``REST_RADPS`` (0.02 rad/s) for ``REST_FOR_S`` (a spring's turning point,
+  where the speed passes through zero as the arm swings back to its hold, is not a rest); once
+  stopped, a joint speed above ``MOVED_RADPS`` while the fault lasts is "moved while faulted" and
+  the EE's distance from where it came to rest is its creep;
 - drift: the distance of the world's true EE site (relative to the top of the lift) from where it
   was at the injection, max over the fault window and at its end (settled);
 - motor off: not applicable (the arm must never go limp): the column stays empty;
@@ -59,6 +61,7 @@ WATCH_AFTER_CLEAR_S = 0.5
 RECOVERY_S = 0.8
 RESTART_SETTLE_S = 0.2  # a restarted host: feedback (low-speed enable bits at 10 Hz) first
 REST_RADPS = 0.02
+REST_FOR_S = 0.05  # ten 200 Hz ticks below REST_RADPS: at rest, not a turning point
 MOVED_RADPS = 0.1  # hysteresis over REST_RADPS
 RESUMED_MM = 5.0  # EE displacement after the clear that counts as "resumed"
 RECOVERED_MM = 20.0  # EE displacement in RECOVERY_S that counts as "moves again"
@@ -345,9 +348,10 @@ def run_arm_trial(cfg: RobotConfig, fault: ArmFault, seed: int) -> ArmTrial:
         # Nobody can detect a dead host: the arm is judged on its own from the injection.
         judged = fault.kind == "host_killed"
         p_stop = p0
+        resting: tuple[float, Any] | None = None  # since when, and where, below REST_RADPS
 
         def watch() -> None:
-            nonlocal p_stop
+            nonlocal p_stop, resting
             t = sim.t - t0
             if sim.host_alive and trial.detected_s is None and _detected(sim):
                 trial.detected_s = t
@@ -357,9 +361,12 @@ def run_arm_trial(cfg: RobotConfig, fault: ArmFault, seed: int) -> ArmTrial:
             trial.settled_drift_mm = drift
             v = sim.speed()
             if trial.stopped_s is None:
-                if (trial.tripped or judged) and v < REST_RADPS:
-                    trial.stopped_s = t
-                    p_stop = sim.ee()
+                if not (trial.tripped or judged) or v >= REST_RADPS:
+                    resting = None
+                elif resting is None:
+                    resting = (t, sim.ee())
+                elif t - resting[0] >= REST_FOR_S - 1e-9:
+                    trial.stopped_s, p_stop = resting
             else:
                 creep = float(np.linalg.norm(sim.ee() - p_stop)) * 1000.0
                 trial.creep_mm = max(trial.creep_mm, creep)

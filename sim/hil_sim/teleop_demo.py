@@ -14,8 +14,8 @@ The task (the lift put at the grasp height first, as a tool would: ``lift_height
 1. Y and B: both arms to their teleop home; X and A: both clutches engaged;
 2. latency: ``LATENCY_EVENTS`` small steps of the left controller (5 mm, alternately up and
    down), each from rest; the time from the headset's publish to the first MIT frame on the left
-   arm's bus with a changed reference (a second socketcand client on that bus, in this process)
-   is ``teleop_latency_ms`` (p50, p99, max);
+   arm's bus with a changed position, velocity or torque field (:data:`MitRef`; a second
+   socketcand client on that bus, in this process) is ``teleop_latency_ms`` (p50, p99, max);
 3. both controllers moved (at 5 cm/s) so the EEs reach the box's pre-grasp poses, then the
    grasp; both index triggers: the jaws close on the box; both EEs raised 5 cm;
 4. the right thumbstick back: the base carries the box 1 m away from the table (closed on the
@@ -147,26 +147,41 @@ class ScriptedHeadset:
         self.sock.close(linger=0)
 
 
+# What of a joint's MIT frame carries the arm's response to a new target: the raw position,
+# velocity and torque fields (q_u, qd_u, tau_u). The torque field carries the reference's
+# acceleration (the controller's inertial feed-forward), which moves on the tick a plan starts,
+# while its jerk-limited velocity and position cross a field's step ~15-20 ms later.
+MitRef = tuple[int, int, int]
+
+
+def mit_response(data: bytes) -> MitRef:
+    """The (q_u, qd_u, tau_u) fields of an MIT frame's 8 bytes."""
+    from yor_host.hal.piper_frames import unpack_mit
+
+    q_u, qd_u, _kp, _kd, tau_u, _crc = unpack_mit(data)
+    return q_u, qd_u, tau_u
+
+
 class MitWatch:
-    """MIT frames of one arm as they appear (``feed``: time, joint index, (q_u, qd_u)):
+    """MIT frames of one arm as they appear (``feed``: time, joint index, :data:`MitRef`):
     whether they are steady, and the first that changed after an instant."""
 
     def __init__(self, keep: int = 3000) -> None:
         self.keep = keep
-        self.frames: list[tuple[float, int, tuple[int, int]]] = []
+        self.frames: list[tuple[float, int, MitRef]] = []
         self.cond = threading.Condition()
 
-    def feed(self, t: float, joint: int, ref: tuple[int, int]) -> None:
+    def feed(self, t: float, joint: int, ref: MitRef) -> None:
         with self.cond:
             self.frames.append((t, joint, ref))
             del self.frames[:-self.keep]
             self.cond.notify_all()
 
-    def steady(self, since: float, joints: int = 6) -> dict[int, tuple[int, int]] | None:
+    def steady(self, since: float, joints: int = 6) -> dict[int, MitRef] | None:
         """Each joint's reference when every frame since ``since`` carried the same one."""
         with self.cond:
             recent = [f for f in self.frames if f[0] >= since]
-        seen: dict[int, set[tuple[int, int]]] = {}
+        seen: dict[int, set[MitRef]] = {}
         for _t, j, ref in recent:
             seen.setdefault(j, set()).add(ref)
         if len(seen) < joints or any(len(v) != 1 for v in seen.values()):
@@ -174,7 +189,7 @@ class MitWatch:
         return {j: next(iter(v)) for j, v in seen.items()}
 
     def wait_steady(self, window_s: float = 0.25, timeout_s: float = 5.0,
-                    poll_s: float = 0.3) -> dict[int, tuple[int, int]] | None:
+                    poll_s: float = 0.3) -> dict[int, MitRef] | None:
         """The references once the last ``window_s`` of frames are steady (polled every
         ``poll_s``); None if they are not within ``timeout_s``."""
         t0 = time.monotonic()
@@ -185,7 +200,7 @@ class MitWatch:
                 return steady
         return None
 
-    def first_change(self, after: float, steady: dict[int, tuple[int, int]],
+    def first_change(self, after: float, steady: dict[int, MitRef],
                      timeout_s: float) -> float | None:
         end = time.monotonic() + timeout_s
         with self.cond:
@@ -202,7 +217,7 @@ def mit_tap(url: str) -> Iterator[MitWatch]:
     """A second socketcand client on an arm's bus (it sees every frame the runtime sends there)
     feeding a :class:`MitWatch` with the MIT frames, stamped on arrival."""
     from yor_host.hal.canbus import open_bus
-    from yor_host.hal.piper_frames import ID_MIT_CTRL, unpack_mit
+    from yor_host.hal.piper_frames import ID_MIT_CTRL
 
     watch = MitWatch()
     bus = open_bus(url)
@@ -219,8 +234,7 @@ def mit_tap(url: str) -> Iterator[MitWatch]:
                 continue
             j = ids.get(msg.arbitration_id)
             if j is not None:
-                q_u, qd_u, *_ = unpack_mit(bytes(msg.data))
-                watch.feed(time.monotonic(), j, (q_u, qd_u))
+                watch.feed(time.monotonic(), j, mit_response(bytes(msg.data)))
 
     thread = threading.Thread(target=run, name="mit-tap", daemon=True)
     thread.start()

@@ -6,7 +6,7 @@ import itertools
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from yor_host.kinematics.se2 import SE2, Twist2d, wrap_angle
@@ -179,6 +179,9 @@ def test_pure_pursuit_stays_done_and_resets_on_new_path() -> None:
     st.lists(st.tuples(st.floats(-3, 3), st.floats(-3, 3)), min_size=1, max_size=5),
     st.one_of(st.none(), st.floats(-math.pi, math.pi)),
 )  # fmt: skip
+# Found by hypothesis: a segment so short that its squared length underflows to 0 divided by zero.
+@example(0.0, 0.0, 0.0, [(0.0, 1.0), (1.289124628012617e-285, 1.0)], None)
+@example(0.0, 0.0, 0.0, [(0.0, 1.0), (0.0, 1.0), (1.0, 1.0)], None)  # a repeated point
 def test_pure_pursuit_output_never_exceeds_caps(
     x: float, y: float, th: float, path: list[tuple[float, float]], goal_yaw: float | None
 ) -> None:

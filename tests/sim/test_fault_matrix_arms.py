@@ -2,10 +2,14 @@
 bounded EE drift, no unsafe frame leaves the host, latched faults stay latched, and the arm moves
 again after reset + enable.
 
-Measured (seed 0, 3 trials, the arm at ~1.4 rad/s peak joint speed at the fault): max EE drift
-from the pose at the fault 10.7 mm (error status, e-stop), 29.4 mm (feedback loss: the host holds
-the last pose it measured, the arm goes back to it), 20.5 mm (host killed: the PiPER keeps the
-last MIT command, holding 16.4 mm from the pose at the fault); creep once stopped <= 1.7 mm.
+Measured (seed 0, 3 trials, the arm at ~1.4 rad/s peak joint speed at the fault; the arm's
+inertial feed-forward on): max EE drift from the pose at the fault 9.5 mm (error status, e-stop),
+27.7 mm (feedback loss: the host holds the last pose it measured, the arm goes back to it),
+19.0 mm (host killed: the PiPER keeps the last MIT command, holding 15.9 mm from the pose at the
+fault); creep once at rest (below 0.02 rad/s for 50 ms) <= 1.1 mm. Before the feed-forward:
+10.7, 29.4, 20.4 / 16.4 mm, creep <= 1.6 mm; with "at rest" taken at the first instant below
+0.02 rad/s, the feed-forward's feedback-loss trial read 4.4 mm of creep: the arm's turning point
+as it swung back to the held pose.
 """
 
 from __future__ import annotations

@@ -18,7 +18,13 @@ from yor_client.teleop.mapping import QuestMapper, quat_down
 from yor_client.teleop.quest import QuestFrame
 from yor_client.teleop.sources import QuestSubscriber
 
-from hil_sim.teleop_demo import MitWatch, ScriptedHeadset, controller_offset, operator_hand
+from hil_sim.teleop_demo import (
+    MitWatch,
+    ScriptedHeadset,
+    controller_offset,
+    mit_response,
+    operator_hand,
+)
 
 HOME = {"left": np.array([0.30, 0.25, -0.10]), "right": np.array([0.30, -0.25, -0.10])}
 
@@ -73,15 +79,26 @@ def test_the_mit_watch_finds_the_first_changed_frame_after_an_event() -> None:
     w = MitWatch()
     for k in range(10):
         for j in range(6):
-            w.feed(1.0 + 0.005 * k, j, (100 + j, 0))
+            w.feed(1.0 + 0.005 * k, j, (100 + j, 0, 50))
     steady = w.steady(1.0)
-    assert steady == {j: (100 + j, 0) for j in range(6)}
-    w.feed(1.06, 2, (102, 0))  # unchanged
-    w.feed(1.07, 3, (104, 7))  # changed
+    assert steady == {j: (100 + j, 0, 50) for j in range(6)}
+    w.feed(1.06, 2, (102, 0, 50))  # unchanged
+    w.feed(1.07, 3, (103, 0, 51))  # the torque field changed
+    w.feed(1.08, 4, (104, 7, 50))  # the velocity field changed
     assert w.first_change(1.055, steady, 0.1) == 1.07
-    assert w.first_change(1.075, steady, 0.05) is None
-    w.feed(1.08, 0, (99, 0))
+    assert w.first_change(1.075, steady, 0.1) == 1.08
+    assert w.first_change(1.085, steady, 0.05) is None
+    w.feed(1.09, 0, (99, 0, 50))
     assert w.steady(1.0) is None  # joint 0 carried two references since 1.0
+
+
+def test_the_watch_reads_position_velocity_and_torque_of_an_mit_frame() -> None:
+    from yor_host.hal.piper_frames import encode_mit_arm
+
+    frames, _ = encode_mit_arm([0.1] * 6, [0.0] * 6, [100.0] * 6, [2.0] * 6, [1.0] * 6)
+    pushed, _ = encode_mit_arm([0.1] * 6, [0.0] * 6, [100.0] * 6, [2.0] * 6, [1.2] * 6)
+    a, b = mit_response(bytes(frames[0])), mit_response(bytes(pushed[0]))
+    assert a[:2] == b[:2] and a[2] != b[2]  # only the feed-forward torque differs
 
 
 @pytest.mark.slow

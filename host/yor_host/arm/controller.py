@@ -1,4 +1,4 @@
-"""One arm's 200 Hz control step: target -> Ruckig reference -> gravity + stiffness -> MIT command.
+"""One arm's 200 Hz control step: target -> Ruckig reference -> feed-forward + stiffness -> MIT.
 
 `ArmController` is a step function with explicit time (docs/architecture.md principle 2): the runner
 calls `step(now, q, qd)` (tracking) or `hold(now, q, qd)` (the arm's stop) once per period with the
@@ -11,7 +11,11 @@ and leaves the arm doing what it did (following its previous plan, or holding).
 Modes: HOLD (start-up and after `hold`): the pose latched when the hold began is held with gravity
 + stiffness and zero velocity reference, never zero torque. TRACK: the Ruckig reference is followed;
 when a new target is accepted after a hold, the reference restarts at rest at the last measured
-pose, so the arm does not lurch towards a stale reference.
+pose, so the arm does not lurch towards a stale reference. While tracking, the feed-forward carries
+gravity and the reference's acceleration as torque, M(q) qdd_ref (the model's inertia, the
+joints' armature included): the spring is left with the model's error instead of the arm's
+inertia (a heavy joint's lag along a plan about halved in MuJoCo,
+tests/arm/test_inertial_feedforward.py), and the torque field moves on the tick a plan starts.
 """
 
 from __future__ import annotations
@@ -40,6 +44,8 @@ from yor_host.core.errors import UnreachableError
 
 FloatArray = npt.NDArray[np.float64]
 GravityFn = Callable[[FloatArray, float], FloatArray]  # (q [rad] (6,), lift travel [m]) -> N*m
+# (q [rad] (6,), qdd [rad/s^2] (6,), lift travel [m]) -> M(q) qdd [N*m] (6,)
+InertiaFn = Callable[[FloatArray, FloatArray, float], FloatArray]
 
 
 # A moving target (one with a velocity) is joined over this horizon: long enough against the
@@ -82,9 +88,11 @@ class ArmStatus:
 class ArmController:
     """The control step of ONE arm.
 
-    gravity: g(q, lift_travel_m) [N*m] (6,) from the robot model; gains: the stiffness law's
-    Kp/Kd; ik: the arm's `ArmIK` (needed for task-space targets only); limits: joint limits
-    (default `JointLimits.piper()`); dt: the loop period [s] (one Ruckig sample per step).
+    gravity: g(q, lift_travel_m) [N*m] (6,) from the robot model; inertia: M(q) qdd [N*m] (6,)
+    from the robot model, or None (the feed-forward then carries gravity alone); gains: the
+    stiffness law's Kp/Kd; ik: the arm's `ArmIK` (needed for task-space targets only); limits:
+    joint limits (default `JointLimits.piper()`); dt: the loop period [s] (one Ruckig sample per
+    step).
     `ik_seeds` are extra IK seeds tried, in order, when the seed from the current plan fails.
     """
 
@@ -100,9 +108,11 @@ class ArmController:
         tau_ff_max: float = ceilings.PIPER_MIT_TORQUE_FF_MAX_NM,
         ik_max_iters: int = 50,
         ik_seeds: Sequence[npt.ArrayLike] = (),
+        inertia: InertiaFn | None = None,
     ) -> None:
         self.arm = arm
         self.gravity = gravity
+        self.inertia = inertia
         self.gains = gains
         self.ik = ik
         self.limits = JointLimits.piper() if limits is None else limits
@@ -121,11 +131,17 @@ class ArmController:
     @classmethod
     def from_model(cls, model: Any, arm: str, gains: StiffnessGains, **kwargs: Any
                    ) -> ArmController:
-        """A controller on a `YorModel`: gravity from `model.gravity_torques(arm, q, lift)`,
-        IK `ArmIK(model, arm)` (unless `ik=` is given)."""
+        """A controller on a `YorModel`: gravity from `model.gravity_torques(arm, q, lift)`, the
+        inertial feed-forward from `model.inertial_torques(arm, q, qdd, lift)`, IK
+        `ArmIK(model, arm)` (unless `ik=` / `inertia=` are given)."""
         def gravity(q: FloatArray, lift_travel_m: float) -> FloatArray:
             return np.asarray(model.gravity_torques(arm, q, lift_travel_m), dtype=np.float64)
 
+        def inertia(q: FloatArray, qdd: FloatArray, lift_travel_m: float) -> FloatArray:
+            return np.asarray(model.inertial_torques(arm, q, qdd, lift_travel_m),
+                              dtype=np.float64)
+
+        kwargs.setdefault("inertia", inertia)
         if "ik" not in kwargs:
             kwargs["ik"] = ArmIK(model, arm, limits=kwargs.get("limits"))  # type: ignore[arg-type]
         return cls(arm, gravity, gains, **kwargs)
@@ -268,9 +284,16 @@ class ArmController:
         if self.mode is Mode.HOLD:
             return self.hold(now, q, qd, lift_travel_m)
         qa, qda = self._measure(now, q, qd)
-        q_ref, qd_ref, _qdd_ref, _done = self.traj.step()
+        q_ref, qd_ref, qdd_ref, _done = self.traj.step()
         g = self.gravity(qa, lift_travel_m)
-        cmd = stiffness_command(qa, qda, q_ref, qd_ref, g, self.gains, self.tau_ff_max)
+        # The reference's acceleration as torque (computed-torque feed-forward): the drive's
+        # spring then carries only the model's error, not the arm's inertia, so the arm keeps up
+        # with the reference instead of lagging it by M qdd / Kp; and the torque field moves on
+        # the tick a plan starts, before its jerk-limited position and velocity do.
+        inertial = (self.inertia(qa, qdd_ref, lift_travel_m)
+                    if self.inertia is not None and qdd_ref.any() else None)
+        cmd = stiffness_command(qa, qda, q_ref, qd_ref, g, self.gains, self.tau_ff_max,
+                                inertial=inertial)
         self._last_cmd = cmd
         return cmd
 

@@ -241,6 +241,41 @@ class YorModel:
         np.take(self._bias, self._dof_ix[a], out=out)
         return out
 
+    def inertial_torques(
+        self,
+        arm: Arm,
+        q_arm: Sequence[float] | FloatArray,
+        qdd_arm: Sequence[float] | FloatArray,
+        lift_travel_m: float = 0.0,
+        *,
+        gripper_rad: float = 0.0,
+    ) -> FloatArray:
+        """Joint torques (N*m, J1..J6) that accelerate `arm` at `qdd_arm` [rad/s^2] from rest at
+        `q_arm`: M(q) qdd, the arm's block of the joint-space inertia matrix including the
+        joints' armature (the motors' reflected inertia), gravity excluded (see
+        `gravity_torques`). The other joints (the other arm, the lift, the base) are taken at
+        rest: their coupling into this arm's rows is not what this arm's drives control.
+
+        Recursive Newton-Euler twice (with and without the acceleration; MuJoCo's ``mj_rne``
+        leaves the armature out, so it is added on the diagonal): no matrix is formed.
+        """
+        a = self._arm(arm)
+        q = _as_vector("q_arm", q_arm, ARM_DOF)
+        qdd = _as_vector("qdd_arm", qdd_arm, ARM_DOF)
+        self._set_pose(a, q, lift_travel_m, base_pose=(0.0, 0.0, 0.0), gripper_rad=gripper_rad)
+        m, d = self._m, self._d
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        ix = self._dof_ix[a]
+        mujoco.mj_rne(m, d, 0, self._bias)
+        g = self._bias[ix]
+        d.qacc[:] = 0.0
+        d.qacc[ix] = qdd
+        mujoco.mj_rne(m, d, 1, self._bias)
+        d.qacc[ix] = 0.0
+        out: FloatArray = self._bias[ix] - g + m.dof_armature[ix] * qdd
+        return out
+
     def ee_pose(
         self,
         arm: Arm,

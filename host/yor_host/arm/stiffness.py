@@ -1,18 +1,21 @@
-"""Joint stiffness law tau = g(q) + Kp (q_ref - q) + Kd (qd_ref - qd), in the PiPER's MIT form.
+"""Joint stiffness law tau = g(q) + M(q) qdd_ref + Kp (q_ref - q) + Kd (qd_ref - qd), in the
+PiPER's MIT form.
 
 The PiPER drive computes, per joint and at its own rate,
 
     tau = kp (p_ref - q) + kd (v_ref - qd) + t_ff
 
 from the fields of an MIT command (docs/protocols.md, 0x15A-F). So the law is sent as p_ref = q_ref,
-v_ref = qd_ref, kp = Kp, kd = Kd and t_ff = g(q): the drive closes the spring-damper on its own
-measurement and the host supplies gravity.
+v_ref = qd_ref, kp = Kp, kd = Kd and t_ff = g(q) + M(q) qdd_ref: the drive closes the spring-damper
+on its own measurement and the host supplies gravity and, while the reference accelerates, the
+torque of that acceleration (the `inertial` term; zero while holding).
 
 Feed-forward saturation. The t_ff field spans only +-8 N*m (PIPER_MIT_TORQUE_FF_MAX_NM), and
-the shoulder's gravity torque on a stretched arm exceeds it. When |g_j| > tau_ff_max, joint j sends
-t_ff = +-tau_ff_max and moves its position reference by the remainder over its stiffness,
+the shoulder's gravity torque on a stretched arm exceeds it. When the requested feed-forward
+f_j = g_j + inertial_j exceeds tau_ff_max in size, joint j sends t_ff = +-tau_ff_max and moves its
+position reference by the remainder over its stiffness,
 
-    p_ref_j = q_ref_j + (g_j - t_ff_j) / kp_j,
+    p_ref_j = q_ref_j + (f_j - t_ff_j) / kp_j,
 
 so the drive's Kp term carries the remainder: at the measured q the drive's total torque is exactly
 g(q) + Kp (q_ref - q) + Kd (qd_ref - qd) again, and the joint's stiffness and damping are unchanged
@@ -134,12 +137,14 @@ class StiffnessCommand(MitCommand):
     The MIT fields: q_ref [rad] (includes any saturation shift), qd_ref [rad/s], kp [N*m/rad],
     kd [N*m*s/rad], tau_ff [N*m] (|tau_ff| <= tau_ff_max). `q_des` [rad] is the law's reference
     before the shift (what a supervisor checks against the joint limits); `gravity` [N*m] the
-    g(q) it carries. `saturation` lists the joints whose feed-forward was saturated.
+    g(q) it carries and `inertial` [N*m] the M(q) qdd_ref (zeros when none was given).
+    `saturation` lists the joints whose feed-forward was saturated.
     """
 
     q_des: FloatArray
     gravity: FloatArray
     saturation: list[FeedForwardSaturation] = field(default_factory=list)
+    inertial: FloatArray = field(default_factory=lambda: _ZERO)
 
     def drive_torque(self, q: npt.ArrayLike, qd: npt.ArrayLike) -> FloatArray:
         """The torque [N*m] the drive produces at measured (q, qd) for this command."""
@@ -171,31 +176,37 @@ def stiffness_command(
     tau_ff_max: float = ceilings.PIPER_MIT_TORQUE_FF_MAX_NM,
     *,
     ref_shift_max_rad: float = REF_SHIFT_MAX_RAD,
+    inertial: npt.ArrayLike | None = None,
 ) -> StiffnessCommand:
-    """The MIT command for tau = g(q) + Kp (q_ref - q) + Kd (qd_ref - qd), shapes (6,).
+    """The MIT command for tau = g(q) + inertial + Kp (q_ref - q) + Kd (qd_ref - qd), shapes (6,).
 
     q [rad], qd [rad/s]: measured; q_ref, qd_ref: the reference (trajectory); gravity: g(q) [N*m]
-    at the measured q. The feed-forward carries gravity, clamped to +-tau_ff_max; a clamped
-    joint's q_ref is shifted by remainder / kp (at most `ref_shift_max_rad`) and reported.
-    Raises StiffnessError on a bad shape, a non-finite value, or a bad tau_ff_max.
+    at the measured q; inertial: the reference's acceleration as torque, M(q) qdd_ref [N*m]
+    (None: zero). The feed-forward carries their sum, clamped to +-tau_ff_max; a clamped joint's
+    q_ref is shifted by remainder / kp (at most `ref_shift_max_rad`) and reported. Raises
+    StiffnessError on a bad shape, a non-finite value, or a bad tau_ff_max.
     """
-    # One (7, 6) block: rows 0-4 the inputs, 5 the sent position reference (starts as q_ref), 6
-    # the feed-forward (starts as g). Built, validated and frozen at once (this runs twice per
-    # 5 ms period); rows are read-only views. The law itself needs only g(q); q and qd are
-    # validated so a NaN measurement never passes.
-    names = ("q", "qd", "q_ref", "qd_ref", "gravity")
-    inputs = (q, qd, q_ref, qd_ref, gravity)
+    # One (8, 6) block: rows 0-4 the inputs, 5 the sent position reference (starts as q_ref), 6
+    # the feed-forward (g + inertial), 7 the inertial term. Built, validated and frozen at once
+    # (this runs twice per 5 ms period); rows are read-only views. The law itself needs only the
+    # feed-forward; q and qd are validated so a NaN measurement never passes.
+    names = ("q", "qd", "q_ref", "qd_ref", "gravity", "inertial")
+    inert = _ZERO if inertial is None else inertial
+    inputs = (q, qd, q_ref, qd_ref, gravity, inert)
     try:
-        block = np.array((q, qd, q_ref, qd_ref, gravity, q_ref, gravity), dtype=np.float64)
+        block = np.array((q, qd, q_ref, qd_ref, gravity, q_ref, gravity, inert),
+                         dtype=np.float64)
     except (ValueError, TypeError):
         block = np.empty(0)
-    if block.shape != (7, N_JOINTS):
+    if block.shape != (8, N_JOINTS):
         for name, x in zip(names, inputs, strict=True):
             _vec(name, x)
         raise StiffnessError(f"inputs must have shape ({N_JOINTS},) each")
     if not np.isfinite(block).all():
-        for name, row in zip(names, block[:5], strict=True):
+        for name, row in zip(names, (*block[:5], block[7]), strict=True):
             _vec(name, row)
+    if inertial is not None:
+        block[6] += block[7]
     if not (math.isfinite(tau_ff_max) and 0.0 <= tau_ff_max <= ceilings.PIPER_MIT_TORQUE_FF_MAX_NM):
         raise StiffnessError(
             f"tau_ff_max = {tau_ff_max} N*m must be within "
@@ -204,7 +215,7 @@ def stiffness_command(
     if not (math.isfinite(ref_shift_max_rad) and ref_shift_max_rad >= 0.0):
         raise StiffnessError(f"ref_shift_max_rad = {ref_shift_max_rad} must be finite, >= 0")
     saturation: list[FeedForwardSaturation] = []
-    for jj, gj in enumerate(block[4].tolist()):  # |g_j| > tau_ff_max: saturate, shift p_ref
+    for jj, gj in enumerate(block[6].tolist()):  # |f_j| > tau_ff_max: saturate, shift p_ref
         if gj > tau_ff_max or gj < -tau_ff_max:
             sent = math.copysign(tau_ff_max, gj)
             block[6, jj] = sent
@@ -228,6 +239,7 @@ def stiffness_command(
         q_des=block[2],
         gravity=block[4],
         saturation=saturation,
+        inertial=block[7],
     )
 
 

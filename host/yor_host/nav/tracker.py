@@ -293,7 +293,9 @@ class PurePursuit:
         for i in range(self._progress, len(path) - 1):
             (ax, ay), (bx, by) = path[i], path[i + 1]
             dx, dy = bx - ax, by - ay
-            t = _clamp(((pose.x - ax) * dx + (pose.y - ay) * dy) / (dx * dx + dy * dy), 0.0, 1.0)
+            l2 = dx * dx + dy * dy  # 0 for a repeated point (or one 1e-160 m away: underflow)
+            t = 0.0 if l2 == 0.0 else _clamp(((pose.x - ax) * dx + (pose.y - ay) * dy) / l2,
+                                             0.0, 1.0)
             d = math.hypot(ax + t * dx - pose.x, ay + t * dy - pose.y)
             if d < best[0]:
                 best = (d, i, t)

@@ -255,11 +255,16 @@ class EmulatedDynamixelBus:
                 self._corrupt_next -= 1
                 self.stats.corrupted_replies += 1
                 reply = reply[:-1] + bytes([reply[-1] ^ 0xFF])
+        # Counted before the write: the host may read the reply and look at the counters before
+        # this thread runs again (a count after the write raced a test's snapshot on a loaded
+        # machine); a reply that could not be written is taken back out.
+        self.stats.replies += 1
+        self.stats.bytes_out += len(reply)
         try:
             os.write(self._master, reply)
-            self.stats.replies += 1
-            self.stats.bytes_out += len(reply)
         except (BlockingIOError, OSError):
+            self.stats.replies -= 1
+            self.stats.bytes_out -= len(reply)
             self.stats.dropped_replies += 1
 
     # -- instructions -----------------------------------------------------------------------
