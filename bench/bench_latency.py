@@ -319,8 +319,15 @@ def zmq_echo(iterations: int, payload: list[bytes]) -> list[float]:
 @contextlib.contextmanager
 def yor_sim(*args: str, prefix: str = "yor-bench-") -> Iterator[None]:
     """``yor sim`` in its own process (private endpoints file in ``$YOR_SIM_ENDPOINTS``), until
-    its endpoints are written; stopped (SIGTERM, then SIGKILL) on the way out."""
-    tmp = Path(tempfile.mkdtemp(prefix=prefix))
+    its endpoints are written; stopped (SIGTERM, then SIGKILL) on the way out, its directory
+    removed."""
+    with tempfile.TemporaryDirectory(prefix=prefix) as d:
+        with _yor_sim(Path(d), args):
+            yield
+
+
+@contextlib.contextmanager
+def _yor_sim(tmp: Path, args: tuple[str, ...]) -> Iterator[None]:
     os.environ[SIM_ENDPOINTS_ENV] = str(tmp / "sim.json")
     sim = subprocess.Popen([sys.executable, "-m", "yor_host.cli", "sim", *args],
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -102,7 +102,10 @@ class DevTools:
              f"--user-data-dir={profile}", "--enable-unsafe-swiftshader",
              "--use-angle=swiftshader", f"--ignore-certificate-errors-spki-list="
              f"{_spki_hash(cert)}", "--window-size=900,1300", "about:blank"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            # Its singleton socket's directory (/tmp/org.chromium.Chromium.*, left behind when
+            # the test ends it) in the test's own tmp_path, not /tmp.
+            env={**os.environ, "TMPDIR": str(profile.parent)})
         port_file = profile / "DevToolsActivePort"
         end = time.monotonic() + 30.0
         while not (port_file.is_file() and port_file.read_text().count("\n") >= 1):
