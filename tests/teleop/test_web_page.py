@@ -96,6 +96,11 @@ class DevTools:
     """One page of a headless Chromium over its DevTools protocol (a WebSocket on 127.0.0.1)."""
 
     def __init__(self, chromium: str, profile: Path, cert: Path) -> None:
+        # Chromium's singleton socket lives in $TMPDIR/org.chromium.Chromium.*, left behind when
+        # the test ends it: a directory of its own, removed in close(). Short (in /tmp): a
+        # socket's path has at most 107 bytes, and Chromium aborts beyond (pytest's tmp_path
+        # under xdist is too long).
+        self._tmp = tempfile.TemporaryDirectory(prefix="yor-cr-")
         self.proc = subprocess.Popen(
             ["nice", "-n", "19", chromium, "--headless", "--no-sandbox", "--no-first-run",
              "--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0",
@@ -103,13 +108,14 @@ class DevTools:
              "--use-angle=swiftshader", f"--ignore-certificate-errors-spki-list="
              f"{_spki_hash(cert)}", "--window-size=900,1300", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            # Its singleton socket's directory (/tmp/org.chromium.Chromium.*, left behind when
-            # the test ends it) in the test's own tmp_path, not /tmp.
-            env={**os.environ, "TMPDIR": str(profile.parent)})
+            env={**os.environ, "TMPDIR": self._tmp.name})
         port_file = profile / "DevToolsActivePort"
         end = time.monotonic() + 30.0
         while not (port_file.is_file() and port_file.read_text().count("\n") >= 1):
             if time.monotonic() > end or self.proc.poll() is not None:
+                self.proc.kill()
+                self.proc.wait()
+                self._tmp.cleanup()
                 raise AssertionError(f"chromium did not start (exit {self.proc.poll()})")
             time.sleep(0.05)
         port = int(port_file.read_text().split()[0])
@@ -160,6 +166,7 @@ class DevTools:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+            self._tmp.cleanup()
 
 
 @pytest.fixture
