@@ -12,7 +12,9 @@ modelled, each part either exactly or as the runtime's parts do it, at 200 Hz:
   ``accel_max_mps2`` / ``yaw_accel_max_radps2``);
 - the arms: each step's joint target reached linearly within the step, or planned to rest
   from the current reference by the controller's own ``JointTrajectory`` (Ruckig, the
-  configured joint limits) and followed exactly.
+  configured joint limits) and followed exactly, or (a candidate, not in the runtime:
+  :class:`StreamedReference`) a reference streamed toward each target so as to arrive at the
+  step's end, its velocity and acceleration bounded by the joint limits.
 
 The left EE is sent to a world target ``--offset-m`` to its left (the hold demo's reach: 0.40 m,
 beyond the arm alone); the right EE has no target (the IK keeps it where it was in the world).
@@ -28,8 +30,10 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 from yor_client.teleop.mapping import quat_down
 
 from yor_host.arm.ik import ArmIK, IKTarget
@@ -45,6 +49,38 @@ TICK_S = 0.005  # the arms' loop: 200 Hz
 SIDES = ("left", "right")
 
 
+class StreamedReference:
+    """A candidate for the reach's arms (not in the runtime): each target is approached at the
+    velocity that arrives at the step's end, capped at ``v_max``, at what stops at the target
+    under ``a_max`` (sqrt(2 a d)), and slewed at ``a_max``; held within the joint limits. Not
+    a safe motion generator as it stands: a target reversed at full speed overshoots by up to
+    v^2 / (2 a) (0.45 rad at 3 rad/s and 10 rad/s^2) along a path nobody checked for
+    collisions."""
+
+    def __init__(self, q: Sequence[float], limits: JointLimits) -> None:
+        self.q = np.array(q, dtype=np.float64)
+        self.v = np.zeros_like(self.q)
+        self.a = np.asarray(limits.a_max, dtype=np.float64)
+        self.v_max = np.asarray(limits.v_max, dtype=np.float64)
+        self.lo = np.asarray(limits.q_min, dtype=np.float64)
+        self.hi = np.asarray(limits.q_max, dtype=np.float64)
+        self.target = self.q.copy()
+        self.t_end = 0.0
+
+    def set_target(self, target: npt.ArrayLike, now_s: float, period_s: float) -> None:
+        self.target = np.array(target, dtype=np.float64)
+        self.t_end = now_s + period_s
+
+    def step(self, now_s: float, dt: float) -> npt.NDArray[np.float64]:
+        dist = self.target - self.q
+        v_des = dist / max(self.t_end - now_s, dt)
+        cap = np.minimum(np.sqrt(2.0 * self.a * np.abs(dist)), self.v_max)
+        v_des = np.clip(v_des, -cap, cap)
+        self.v = self.v + np.clip(v_des - self.v, -self.a * dt, self.a * dt)
+        self.q = np.clip(self.q + self.v * dt, self.lo, self.hi)
+        return self.q
+
+
 def home_state(model: YorModel) -> WholeBodyState:
     """Both EEs 0.30 m ahead, 0.25 m out, 0.10 m below the lift top, pointing down."""
     q = {s: ArmIK(model, s).solve(IKTarget(np.array([0.30, 0.25 if s == "left" else -0.25,
@@ -53,14 +89,16 @@ def home_state(model: YorModel) -> WholeBodyState:
     return WholeBodyState(base=(0.0, 0.0, 0.0), lift_travel_m=0.2, q=q)
 
 
-def run(offset_m: float, seconds: float, base_exact: bool, arms_exact: bool,
+def run(offset_m: float, seconds: float, base_exact: bool, arms: str,
         rate_hz: float = REACH_RATE_HZ) -> dict[str, object]:
+    """``arms``: "exact", "planned to rest" or "streamed" (see the module docstring)."""
     cfg = load_config()
     model = YorModel.load()
     ik = WholeBodyIK(model)
     state = home_state(model)
     limits = JointLimits.piper()
     trajs = {s: JointTrajectory(TICK_S, limits) for s in SIDES}
+    streams = {s: StreamedReference(state.q[s], limits) for s in SIDES}
     for s in SIDES:
         trajs[s].reset(state.q[s])
     p, quat = ik.ee_world(state, "left")
@@ -83,8 +121,10 @@ def run(offset_m: float, seconds: float, base_exact: bool, arms_exact: bool,
             v_cmd, lift_rate = (cmd.vx_mps, cmd.vy_mps, cmd.omega_radps), cmd.lift_mps
             for s in SIDES:
                 q_from[s], q_to[s] = q[s].copy(), cmd.q_target[s]
-                if not arms_exact:
+                if arms == "planned to rest":
                     trajs[s].set_target(cmd.q_target[s])
+                elif arms == "streamed":
+                    streams[s].set_target(cmd.q_target[s], k * TICK_S, every * TICK_S)
         if base_exact:
             v_out = list(v_cmd)
         else:
@@ -98,9 +138,11 @@ def run(offset_m: float, seconds: float, base_exact: bool, arms_exact: bool,
         travel += math.hypot(dx, dy)
         lift += lift_rate * TICK_S
         for s in SIDES:
-            if arms_exact:
+            if arms == "exact":
                 f = (k % every + 1) / every
                 q[s] = q_from[s] + f * (q_to[s] - q_from[s])
+            elif arms == "streamed":
+                q[s] = streams[s].step((k + 1) * TICK_S, TICK_S)
             else:
                 q[s] = trajs[s].step()[0]
         at = WholeBodyState(base=(base[0], base[1], base[2]), lift_travel_m=lift,
@@ -112,7 +154,7 @@ def run(offset_m: float, seconds: float, base_exact: bool, arms_exact: bool,
             reached_s = round((k + 1) * TICK_S, 3)
     left, _ = ik.ee_world(at, "left")
     return {"base": "exact" if base_exact else "rate-limited",
-            "arms": "exact" if arms_exact else "planned to rest",
+            "arms": arms,
             "right_ee_max_mm": round(right_max * 1000, 1),
             "left_ee_final_mm": round(float(np.linalg.norm(left - goal)) * 1000, 1),
             "reached_within_10mm_s": reached_s, "base_travel_m": round(travel, 3)}
@@ -127,9 +169,9 @@ def main() -> int:
     a = ap.parse_args()
     if not (math.isfinite(a.rate_hz) and 0.0 < a.rate_hz <= 1.0 / TICK_S):
         ap.error(f"--rate-hz {a.rate_hz} must be within (0, {1.0 / TICK_S:g}]")
-    rows = [run(a.offset_m, a.seconds, base_exact, arms_exact, a.rate_hz)
-            for base_exact, arms_exact in ((True, True), (False, True), (True, False),
-                                           (False, False))]
+    rows = [run(a.offset_m, a.seconds, base_exact, arms, a.rate_hz)
+            for base_exact, arms in ((True, "exact"), (False, "exact"), (True, "planned to rest"),
+                                     (False, "planned to rest"), (False, "streamed"))]
     if a.json:
         print(json.dumps({"offset_m": a.offset_m, "reach_rate_hz": a.rate_hz,
                           "rows": rows}))
