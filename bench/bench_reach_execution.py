@@ -12,9 +12,10 @@ modelled, each part either exactly or as the runtime's parts do it, at 200 Hz:
   ``accel_max_mps2`` / ``yaw_accel_max_radps2``);
 - the arms: each step's joint target reached linearly within the step, or planned to rest
   from the current reference by the controller's own ``JointTrajectory`` (Ruckig, the
-  configured joint limits) and followed exactly, or (a candidate, not in the runtime:
-  :class:`StreamedReference`) a reference streamed toward each target so as to arrive at the
-  step's end, its velocity and acceleration bounded by the joint limits.
+  configured joint limits) and followed exactly (the runtime before the streamed targets), or
+  streamed (``JointTrajectory.stream_to``, what the runtime's reach sends now: each target
+  approached so as to arrive when the next is due, within the velocity and acceleration
+  limits) and followed exactly.
 
 The left EE is sent to a world target ``--offset-m`` to its left (the hold demo's reach: 0.40 m,
 beyond the arm alone); the right EE has no target (the IK keeps it where it was in the world).
@@ -30,10 +31,8 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Sequence
 
 import numpy as np
-import numpy.typing as npt
 from yor_client.teleop.mapping import quat_down
 
 from yor_host.arm.ik import ArmIK, IKTarget
@@ -47,38 +46,6 @@ from yor_host.safety.limits import limit_rate, limit_rate_2d
 
 TICK_S = 0.005  # the arms' loop: 200 Hz
 SIDES = ("left", "right")
-
-
-class StreamedReference:
-    """A candidate for the reach's arms (not in the runtime): each target is approached at the
-    velocity that arrives at the step's end, capped at ``v_max``, at what stops at the target
-    under ``a_max`` (sqrt(2 a d)), and slewed at ``a_max``; held within the joint limits. Not
-    a safe motion generator as it stands: a target reversed at full speed overshoots by up to
-    v^2 / (2 a) (0.45 rad at 3 rad/s and 10 rad/s^2) along a path nobody checked for
-    collisions."""
-
-    def __init__(self, q: Sequence[float], limits: JointLimits) -> None:
-        self.q = np.array(q, dtype=np.float64)
-        self.v = np.zeros_like(self.q)
-        self.a = np.asarray(limits.a_max, dtype=np.float64)
-        self.v_max = np.asarray(limits.v_max, dtype=np.float64)
-        self.lo = np.asarray(limits.q_min, dtype=np.float64)
-        self.hi = np.asarray(limits.q_max, dtype=np.float64)
-        self.target = self.q.copy()
-        self.t_end = 0.0
-
-    def set_target(self, target: npt.ArrayLike, now_s: float, period_s: float) -> None:
-        self.target = np.array(target, dtype=np.float64)
-        self.t_end = now_s + period_s
-
-    def step(self, now_s: float, dt: float) -> npt.NDArray[np.float64]:
-        dist = self.target - self.q
-        v_des = dist / max(self.t_end - now_s, dt)
-        cap = np.minimum(np.sqrt(2.0 * self.a * np.abs(dist)), self.v_max)
-        v_des = np.clip(v_des, -cap, cap)
-        self.v = self.v + np.clip(v_des - self.v, -self.a * dt, self.a * dt)
-        self.q = np.clip(self.q + self.v * dt, self.lo, self.hi)
-        return self.q
 
 
 def home_state(model: YorModel) -> WholeBodyState:
@@ -98,7 +65,6 @@ def run(offset_m: float, seconds: float, base_exact: bool, arms: str,
     state = home_state(model)
     limits = JointLimits.piper()
     trajs = {s: JointTrajectory(TICK_S, limits) for s in SIDES}
-    streams = {s: StreamedReference(state.q[s], limits) for s in SIDES}
     for s in SIDES:
         trajs[s].reset(state.q[s])
     p, quat = ik.ee_world(state, "left")
@@ -124,7 +90,7 @@ def run(offset_m: float, seconds: float, base_exact: bool, arms: str,
                 if arms == "planned to rest":
                     trajs[s].set_target(cmd.q_target[s])
                 elif arms == "streamed":
-                    streams[s].set_target(cmd.q_target[s], k * TICK_S, every * TICK_S)
+                    trajs[s].stream_to(cmd.q_target[s], every * TICK_S)
         if base_exact:
             v_out = list(v_cmd)
         else:
@@ -141,8 +107,6 @@ def run(offset_m: float, seconds: float, base_exact: bool, arms: str,
             if arms == "exact":
                 f = (k % every + 1) / every
                 q[s] = q_from[s] + f * (q_to[s] - q_from[s])
-            elif arms == "streamed":
-                q[s] = streams[s].step((k + 1) * TICK_S, TICK_S)
             else:
                 q[s] = trajs[s].step()[0]
         at = WholeBodyState(base=(base[0], base[1], base[2]), lift_travel_m=lift,

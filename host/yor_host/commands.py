@@ -116,17 +116,23 @@ class ArmCommand:
     streamed along a path, e.g. an EE held in the world while the base moves), (vx, vy, vz) m/s
     and (wx, wy, wz) rad/s in the lift top's axes. The arm then reaches the target moving with
     it (the joint velocity from the arm's Jacobian, a feed-forward) instead of coming to rest
-    at each one; empty: the target is at rest."""
+    at each one; empty: the target is at rest.
+
+    A ``joint`` target may carry ``stream_s`` > 0: the sender replaces it every ``stream_s``
+    seconds (the whole-body reach's joint targets, one IK step ahead), and the arm approaches
+    each so as to arrive when the next is due instead of planning to rest at it
+    (`JointTrajectory.stream_to`); 0: a target to come to rest at."""
 
     kind: ArmKind
     q: tuple[float, ...] = ()
     pos: tuple[float, ...] = ()
     quat: tuple[float, ...] = ()
     twist: tuple[float, ...] = ()
+    stream_s: float = 0.0
 
     @staticmethod
-    def joint(q: Sequence[float]) -> ArmCommand:
-        return ArmCommand("joint", q=tuple(float(x) for x in q))
+    def joint(q: Sequence[float], stream_s: float = 0.0) -> ArmCommand:
+        return ArmCommand("joint", q=tuple(float(x) for x in q), stream_s=float(stream_s))
 
     @staticmethod
     def task(pos: Sequence[float], quat_wxyz: Sequence[float],

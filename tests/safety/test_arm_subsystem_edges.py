@@ -281,3 +281,28 @@ def test_a_park_streamed_as_equal_commands_seats(sim: ArmsSim) -> None:
             break
     assert sim.subs["left"].park_phase == "seated"
     assert sim.subs["left"].disable_blocker(sim.t) == ""
+
+
+# -- streamed joint targets (the whole-body reach's) ----------------------------------------------
+
+
+@pytest.mark.parametrize("bad", [-0.02, 1.5, float("nan"), float("inf")])
+def test_a_streamed_target_with_a_bad_period_is_refused_naming_stream_s(still: ArmsSim,
+                                                                         bad: float) -> None:
+    e = _refusal(still, "left", ArmCommand.joint(HOME, stream_s=bad))
+    assert e.field == "stream_s"
+    assert "stream_s" in str(e)
+
+
+def test_a_streamed_target_crossing_the_rest_is_refused_and_the_next_one_moves(
+        sim: ArmsSim) -> None:
+    """The stream's path is checked like a plan's: the J1 sweep that crosses the park rest is
+    refused as a streamed target too; a clear one is then reached, at rest."""
+    _stream(sim, "left", ArmCommand.joint(Q_A), 3.0, until=_at(sim, "left", Q_A))
+    reasons = _stream(sim, "left", ArmCommand.joint(Q_B, stream_s=0.02), 0.2)
+    assert any("would collide" in r and "left_park_rest" in r for r in reasons), reasons[:3]
+    q_c = (-2.5, 1.3, -0.8, 0.2, 0.0, 0.0)
+    reasons = _stream(sim, "left", ArmCommand.joint(q_c, stream_s=0.02), 3.0,
+                      until=_at(sim, "left", q_c))
+    assert not [r for r in reasons if "collide" in r], reasons[:3]
+    assert np.max(np.abs(_q(sim, "left") - q_c)) < 0.02, _q(sim, "left")

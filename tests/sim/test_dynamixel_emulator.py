@@ -27,9 +27,22 @@ def bus() -> Iterator[emu.EmulatedDynamixelBus]:
         yield b
 
 
+# The SDK waits ~34 ms (+ the bytes' time) for a status packet: the emulator's thread, on a
+# loaded 2-core machine beside the other test worker, was once not scheduled within that (CI,
+# 2026-12-21: "There is no status packet!"). The test is about the protocol, not the timing:
+# it gives the emulator this much more (still below test_absent_id_gets_no_reply's 0.2 s).
+LOADED_MACHINE_MARGIN_MS = 100.0
+
+
+class PatientPort(dxl.PortHandler):  # type: ignore[misc]
+    def setPacketTimeout(self, packet_length: int) -> None:  # noqa: N802  (the SDK's name)
+        super().setPacketTimeout(packet_length)
+        self.packet_timeout += LOADED_MACHINE_MARGIN_MS
+
+
 @pytest.fixture
 def port(bus: emu.EmulatedDynamixelBus) -> Iterator[Any]:
-    handler = dxl.PortHandler(bus.port)
+    handler = PatientPort(bus.port)
     assert handler.setBaudRate(57600)
     yield handler
     handler.closePort()

@@ -195,6 +195,18 @@ class ArmController:
             raise TrajectoryError(f"{self.arm} arm: {e}", e.joint) from e
         self.mode = Mode.TRACK
 
+    def set_streamed_target(self, q_target: npt.ArrayLike, period_s: float, *,
+                            check_path: Callable[[FloatArray], str] | None = None) -> None:
+        """A joint target [rad] (6,) replaced every ``period_s`` [s] (`JointTrajectory.stream_to`:
+        approached so as to arrive when the next is due, within the velocity and acceleration
+        limits). Raises TrajectoryError (mode unchanged) as `set_joint_target` does."""
+        self._start_state_for_plan()
+        try:
+            self.traj.stream_to(q_target, period_s, check_path=check_path)
+        except TrajectoryError as e:
+            raise TrajectoryError(f"{self.arm} arm: {e}", e.joint) from e
+        self.mode = Mode.TRACK
+
     def solve_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike, *,
                           fine: bool = False) -> IKResult:
         """IK for an EE pose relative to the lift top; the last target asked for (or the held

@@ -12,6 +12,13 @@ So every new trajectory's position extrema (Ruckig computes them exactly) are ch
 joint range before it is accepted; a trajectory that would leave the range is refused with a
 `TrajectoryError` and the previous one continues. A target with a non-zero velocity is followed by
 a Ruckig brake to rest, checked the same way, so the references always end at rest in the range.
+
+Streamed targets (`stream_to`): a target that a caller replaces every ``period_s`` (the
+whole-body reach's joint targets, one IK step ahead). A plan to rest at each one lags behind the
+stream (the arm brakes for a target that is then moved on); a streamed target is instead
+approached so as to arrive when the next is due, with velocity and acceleration within the
+limits (jerk unbounded), braking in time for the target and for the joint range, and it ends at
+rest on the last target when the stream stops.
 """
 
 from __future__ import annotations
@@ -41,6 +48,8 @@ _RANGE_EPS_RAD: Final[float] = 1e-8
 # A path is checked (collisions) at samples no joint moves more than this between (~1 cm at the
 # PiPER's reach of ~0.6 m).
 PATH_RESOLUTION_RAD: Final[float] = 0.02
+# A streamed reference this close to its target, and this slow, lands on it (rad, rad/s).
+_STREAM_ARRIVED_RAD: Final[float] = 1e-6
 
 
 class TrajectoryError(RefusedError):
@@ -92,13 +101,14 @@ class JointTrajectory:
         self._target: FloatArray = np.zeros(n)
         self._requested: FloatArray = np.zeros(n)
         self._initialised = False
+        self._stream_left: float | None = None  # a streamed target: time until it is due [s]
 
     # -- state -------------------------------------------------------------------------------
 
     @property
     def done(self) -> bool:
         """True when the reference is at rest at the last target (or at the reset pose)."""
-        return not self._segments
+        return not self._segments and self._stream_left is None
 
     @property
     def target(self) -> FloatArray:
@@ -138,6 +148,7 @@ class JointTrajectory:
         self._requested = q.copy()
         self._segments = []
         self._t = 0.0
+        self._stream_left = None
         self._initialised = True
 
     # -- targets -----------------------------------------------------------------------------
@@ -230,12 +241,74 @@ class JointTrajectory:
             self._check_path(segments, check_path)
         self._segments = segments
         self._t = 0.0
+        self._stream_left = None
         self._requested = q_asked
         if len(segments) == 2:
             end, _, _ = segments[1].at_time(segments[1].duration)
             self._target = np.array(end)
         else:
             self._target = q_t
+
+    def stream_to(self, q_target: npt.ArrayLike, period_s: float, *,
+                  check_path: Callable[[FloatArray], str] | None = None) -> None:
+        """A streamed target (module docstring): q_target [rad], the next one due in
+        ``period_s`` [s]. From the current reference state, each step moves towards it at the
+        velocity that arrives when it is due, capped at v_max and at sqrt(2 a_max d) (it can
+        still stop on the target, d away) and at what stops before each end of the range,
+        changed by at most a_max dt per step; at rest on it once there.
+
+        The reference stays within the box spanned by where it is, where it would stop braking
+        at a_max from its present velocity (q + qd |qd| / (2 a_max), per joint) and the target:
+        ``check_path`` is asked about that box's middle when no joint spans more than twice
+        ``PATH_RESOLUTION_RAD`` of it, otherwise about samples every ``PATH_RESOLUTION_RAD``
+        along the straight lines from here to the stopping point and on to the target. Raises
+        TrajectoryError (the current motion goes on) for a target outside the range, a bad
+        period, or a refused sample."""
+        if not self._initialised:
+            raise TrajectoryError("reset(q_measured) must be called before stream_to")
+        q_t = self.check_target(q_target)
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise TrajectoryError(f"period_s = {period_s} s must be finite and > 0")
+        if check_path is not None:
+            stop = np.clip(self._q + self._qd * np.abs(self._qd) / (2.0 * self._a_max),
+                           np.minimum(self._q_min, self._q), np.maximum(self._q_max, self._q))
+            lo = np.minimum(np.minimum(self._q, stop), q_t)
+            hi = np.maximum(np.maximum(self._q, stop), q_t)
+            if float(np.max(hi - lo)) <= 2.0 * PATH_RESOLUTION_RAD:
+                self._refuse_if(check_path, (lo + hi) / 2.0, f"near the start of the motion "
+                                f"(within {PATH_RESOLUTION_RAD} rad of every pose on it)")
+            else:
+                for a, b in ((self._q, stop), (stop, q_t)):
+                    n = max(1, math.ceil(float(np.max(np.abs(b - a))) / PATH_RESOLUTION_RAD))
+                    for k in range(1, n + 1):
+                        self._refuse_if(check_path, a + (b - a) * (k / n), "on a streamed step")
+        self._segments = []
+        self._t = 0.0
+        self._stream_left = period_s
+        self._target = q_t
+        self._requested = q_t
+
+    def _stream_step(self) -> None:
+        dt = self.dt
+        a = self._a_max
+        q, v = self._q, self._qd
+        d = self._target - q
+        left = max(self._stream_left or 0.0, dt)
+        cap = np.minimum(np.sqrt(2.0 * a * np.abs(d)), self._v_max)
+        v_des = np.clip(d / left, -cap, cap)
+        v_des = np.clip(v_des, -np.sqrt(2.0 * a * np.maximum(q - self._q_min, 0.0)),
+                        np.sqrt(2.0 * a * np.maximum(self._q_max - q, 0.0)))
+        dv = np.clip(v_des - v, -a * dt, a * dt)
+        v_new = v + dv
+        q_new = np.clip(q + (v + v_new) * (dt / 2.0), np.minimum(self._q_min, q),
+                        np.maximum(self._q_max, q))
+        self._stream_left = left - dt
+        if (float(np.max(np.abs(self._target - q_new))) <= _STREAM_ARRIVED_RAD
+                and float(np.max(np.abs(v_new))) <= float(np.min(a)) * dt):
+            self._q, self._qd, self._qdd = self._target.copy(), np.zeros(self.n), np.zeros(self.n)
+            self._stream_left = None  # arrived, at rest
+            return
+        self._q, self._qd, self._qdd = q_new, v_new, dv / dt
 
     def _calculate(self, inp: ruckig.InputParameter) -> ruckig.Trajectory:
         traj = ruckig.Trajectory(self.n)
@@ -320,7 +393,9 @@ class JointTrajectory:
         """
         if not self._initialised:
             raise TrajectoryError("reset(q_measured) must be called before step")
-        if self._segments:
+        if self._stream_left is not None:
+            self._stream_step()
+        elif self._segments:
             self._t += self.dt
             while self._segments and self._t >= self._segments[0].duration:
                 if len(self._segments) == 1:
@@ -337,4 +412,4 @@ class JointTrajectory:
             else:
                 p, v, a = seg.at_time(self._t)
                 self._q, self._qd, self._qdd = np.array(p), np.array(v), np.array(a)
-        return self._q.copy(), self._qd.copy(), self._qdd.copy(), not self._segments
+        return self._q.copy(), self._qd.copy(), self._qdd.copy(), self.done

@@ -8,7 +8,9 @@ lift and both arms, its velocity limits the supervisor's caps) on the measured b
 pose, the lift's travel, both arms' joints -- and submits what it gives as the reaching source's
 commands, each through the supervisor like any other: the base velocity (base frame), the lift
 velocity (the lift's streaming command: slew-limited there, and it expires in the firmware if
-not renewed), and each arm's joint target one step ahead. An arm without a target keeps its EE
+not renewed), and each arm's joint target one step ahead, streamed (``ArmCommand.joint``'s
+``stream_s``: approached so as to arrive when the next is due, where a plan to rest at each
+one lags: bench/bench_reach_execution.py). An arm without a target keeps its EE
 where it was in the world. Used when a world target is out of the arm's reach from where the
 base and the lift are (the base and the lift move only as much as the IK needs).
 
@@ -230,7 +232,7 @@ class WorldReach:
                 rt.supervisor.submit(source, "base", d.base, now)
                 rt.supervisor.submit(source, "lift", LiftCommand.velocity(d.lift_mps), now)
                 for side, q in d.q_target.items():
-                    rt.supervisor.submit(source, f"arm_{side}",
-                                         ArmCommand.joint([float(v) for v in q]), now)
+                    rt.supervisor.submit(source, f"arm_{side}", ArmCommand.joint(
+                        [float(v) for v in q], stream_s=1.0 / REACH_RATE_HZ), now)
         except YorError as e:
             self.cancel(f"refused: {e}")

@@ -49,6 +49,9 @@ MOVING_RADPS = 0.05
 # joint speed limit at its reach, so a finite typo is refused, not clamped into motion].
 TWIST_LINEAR_MAX_MPS = 1.5
 TWIST_ANGULAR_MAX_RADPS = 3.0
+# A streamed joint target's period (ArmCommand.stream_s) at most [project choice]: a stream
+# slower than 1 Hz is a sequence of targets, each better planned to rest.
+STREAM_S_MAX = 1.0
 # The frames a feedback sample stands for: joint angles and motor speeds (what the law uses).
 _STAMP_IDS = (*GROUPS["joints"], *GROUPS["high_speed"])
 
@@ -74,6 +77,9 @@ class ArmControl(Protocol):
 
     def set_joint_target(self, q_target: npt.ArrayLike, qd_target: npt.ArrayLike | None = None,
                          *, check_path: Callable[[np.ndarray], str] | None = None) -> None: ...
+
+    def set_streamed_target(self, q_target: npt.ArrayLike, period_s: float, *,
+                            check_path: Callable[[np.ndarray], str] | None = None) -> None: ...
 
     def task_joint_velocity(self, q: npt.ArrayLike, twist: npt.ArrayLike) -> npt.ArrayLike:
         """The joint velocities moving the EE with ``twist`` at ``q``, within the limits."""
@@ -156,6 +162,10 @@ class ArmSubsystem:
         if command.kind == "joint":
             if len(command.q) != lim.n:
                 raise CommandError(self.name, "q", command.q, f"must have {lim.n} joints")
+            command_number(self.name, "stream_s", command.stream_s)
+            if not 0.0 <= command.stream_s <= STREAM_S_MAX:
+                raise CommandError(self.name, "stream_s", command.stream_s,
+                                   f"must be within [0, {STREAM_S_MAX}] s (0: not streamed)")
             for i, v in enumerate(command.q):
                 command_number(self.name, f"q[{i}] (joint {i + 1})", v)
                 lo, hi = lim.q_min[i], lim.q_max[i]
@@ -354,8 +364,12 @@ class ArmSubsystem:
                 qd_t = (self.controller.task_joint_velocity(target, command.twist)
                         if command.kind == "task" and command.twist else None)
                 try:
-                    self.controller.set_joint_target(target, qd_t,
-                                                     check_path=self._path_check(q))
+                    if command.kind == "joint" and command.stream_s > 0.0:
+                        self.controller.set_streamed_target(target, command.stream_s,
+                                                            check_path=self._path_check(q))
+                    else:
+                        self.controller.set_joint_target(target, qd_t,
+                                                         check_path=self._path_check(q))
                 except RefusedError as e:
                     changes.append(Change("target", float("nan"), float("nan"), str(e)))
                     mit = self.controller.hold(now_s, q, qd, self.lift_travel_m())
