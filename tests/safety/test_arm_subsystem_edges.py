@@ -306,3 +306,20 @@ def test_a_streamed_target_crossing_the_rest_is_refused_and_the_next_one_moves(
                       until=_at(sim, "left", q_c))
     assert not [r for r in reasons if "collide" in r], reasons[:3]
     assert np.max(np.abs(_q(sim, "left") - q_c)) < 0.02, _q(sim, "left")
+
+
+def test_a_streamed_target_is_streamed_and_a_plain_one_planned(sim: ArmsSim) -> None:
+    """The first step toward a target 0.1 rad away on J1: streamed, the reference accelerates
+    at the limit at once (10 rad/s^2); planned, Ruckig's jerk limit starts it at 100 rad/s^3
+    x 5 ms = 0.5 rad/s^2."""
+    first = {}
+    for stream_s in (0.02, 0.0):
+        _stream(sim, "left", ArmCommand.joint(HOME), 2.0, until=lambda: sim.subs["left"]
+                .controller.trajectory_done)
+        q = list(HOME)
+        q[0] += 0.1 if stream_s else -0.1
+        _stream(sim, "left", ArmCommand.joint(q, stream_s=stream_s), sim.period)
+        first[stream_s] = float(np.max(np.abs(sim.subs["left"].controller.traj.state()[2])))
+    a_max = max(sim.subs["left"].controller.limits.a_max)
+    assert first[0.02] == pytest.approx(a_max), first
+    assert first[0.0] < 0.1 * a_max, first
