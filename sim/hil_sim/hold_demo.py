@@ -234,9 +234,9 @@ class HoldDemo(RemoteDemo):
                               f"{r.reach['ee_error_min_mm']:.1f} mm)")
         elif self.reach and r.reach and r.reach["ee_error_mm"] > REACH_TOLERANCE_M * 1000:
             r.problems.append(f"the EE came within {REACH_TOLERANCE_M * 1000:g} mm of its world "
-                              f"target but came to rest {r.reach['ee_error_mm']:.1f} mm from it: "
-                              "the runtime ends the reach at its first step within 5 mm, and the "
-                              "base's stop then begins from the speed it had")
+                              f"target but came to rest {r.reach['ee_error_mm']:.1f} mm from it "
+                              "(the runtime ends the reach within 5 mm with the base at rest; "
+                              "what is left is the arms' and the base's stops)")
         if r.samples and r.sim_real_time_factor < SIM_SLOW_BELOW:
             r.problems.append(f"`yor sim`'s world ran at {r.sim_real_time_factor:.2f}x real time "
                               "during the hold (a loaded machine): its MuJoCo base then lags the "

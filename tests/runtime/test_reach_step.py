@@ -18,6 +18,8 @@ from yor_host.core.errors import CommandError
 from yor_host.runtime.reach import (
     REACH_RATE_HZ,
     REACHED_POSITION_M,
+    REST_SPEED_MPS,
+    REST_YAW_RATE_RADPS,
     ReachDecision,
     ReachStep,
     check_target,
@@ -68,6 +70,23 @@ def test_a_target_beyond_reach_is_reached_by_the_whole_body_then_the_commands_en
     assert d.errors["left"][0] <= REACHED_POSITION_M
     assert math.hypot(s.base[0], s.base[1]) > 0.1  # the base moved for it
     assert np.linalg.norm(ik.ee_world(s, "right")[0] - other) < 3e-3  # the other EE stayed
+
+
+def test_it_is_done_only_with_the_base_at_rest(model: YorModel) -> None:
+    """On its target but the base still rolling (the base's stop would carry the EE off it,
+    42 mm seen in `yor demo hold --reach`): the steps go on; with the base at rest, done."""
+    ik = WholeBodyIK(model)
+    s = _home(model)
+    p, q = ik.ee_world(s, "left")
+    on = {"left": check_target("arm_left", p, q)}
+    step = ReachStep(ik, started_s=0.0)
+    for moving in ((REST_SPEED_MPS * 2, 0.0, 0.0), (0.0, REST_SPEED_MPS * 1.5, 0.0),
+                   (0.0, 0.0, REST_YAW_RATE_RADPS * 2)):
+        d = step(s, on, 0.1, DT, moving)
+        assert not d.done and not d.why and d.base is not None, moving
+    slow = (REST_SPEED_MPS * 0.6, REST_SPEED_MPS * 0.6, REST_YAW_RATE_RADPS * 0.5)
+    d = step(s, on, 0.1, DT, slow)
+    assert d.done and d.base is None
 
 
 def test_it_gives_up_on_a_timeout_and_on_a_collision_naming_why(model: YorModel) -> None:

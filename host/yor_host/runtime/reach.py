@@ -16,8 +16,10 @@ base and the lift are (the base and the lift move only as much as the IK needs).
 
 :class:`ReachStep` is the decision of one step as a pure function of the measured body, so the
 loop's logic is tested without devices: the commands, whether every target is reached
-(``REACHED_POSITION_M``, ``REACHED_ROTATION_RAD``), and why it gave up (``TIMEOUT_S``; a step the
-IK blocked on a collision). When it is done or gives up -- or a command of the subsystems' own
+(``REACHED_POSITION_M``, ``REACHED_ROTATION_RAD``, with the base's measured motion below
+``REST_SPEED_MPS`` and ``REST_YAW_RATE_RADPS``: ended while the base still rolls, its stop would
+carry the EE off the target), and why it gave up (``TIMEOUT_S``; a step the IK blocked on a
+collision). When it is done or gives up -- or a command of the subsystems' own
 replaces it, or one of them leaves ENABLED, or a command is refused -- the base and the lift get
 their stop and each arm its stop (it holds where it is), and the runtime's events say why.
 """
@@ -47,6 +49,10 @@ __all__ = ["REACH_RATE_HZ", "REACH_SUBSYSTEMS", "ReachDecision", "ReachStep", "W
 REACH_RATE_HZ: Final[float] = 50.0
 REACHED_POSITION_M: Final[float] = 0.005
 REACHED_ROTATION_RAD: Final[float] = math.radians(3.0)
+# ... with the base this slow (measured): a reach ended while the base still moves leaves the
+# base's stop to carry the EE off the target (42 mm seen with streamed arms) [project choice].
+REST_SPEED_MPS: Final[float] = 0.01
+REST_YAW_RATE_RADPS: Final[float] = 0.03
 TIMEOUT_S: Final[float] = 60.0
 REACH_SUBSYSTEMS: Final[tuple[str, ...]] = ("base", "lift", "arm_left", "arm_right")
 Target = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]
@@ -92,13 +98,19 @@ class ReachStep:
         self.timeout_s = timeout_s
 
     def __call__(self, state: WholeBodyState, targets: Mapping[str, Target], now_s: float,
-                 dt_s: float) -> ReachDecision:
+                 dt_s: float, base_twist: tuple[float, float, float] = (0.0, 0.0, 0.0)
+                 ) -> ReachDecision:
+        """``base_twist``: the base's measured (vx, vy m/s, yaw rate rad/s): done only once it
+        is at rest too (``REST_SPEED_MPS``, ``REST_YAW_RATE_RADPS``); until then the steps go
+        on, the arms keeping the EEs on their targets while the base slows."""
         errors = {}
         for side, (p, q) in targets.items():
             at_p, at_q = self.ik.ee_world(state, side)
             errors[side] = (float(np.linalg.norm(at_p - p)), _rotation_error(at_q, q))
         if all(e[0] <= REACHED_POSITION_M and e[1] <= REACHED_ROTATION_RAD
-               for e in errors.values()):
+               for e in errors.values()) and (
+                math.hypot(base_twist[0], base_twist[1]) <= REST_SPEED_MPS
+                and abs(base_twist[2]) <= REST_YAW_RATE_RADPS):
             return ReachDecision(None, None, None, True, "", errors)
         if now_s - self.started_s > self.timeout_s:
             worst = max(errors.values())
@@ -216,8 +228,10 @@ class WorldReach:
         if off:
             self.cancel(f"{off[0]} is {rt.supervisor.state(off[0]).value}")
             return
+        with rt.locked() as now:
+            twist, _rate = rt.holds.motion(now)
         try:
-            d = self._step(state, self._targets, now, 1.0 / REACH_RATE_HZ)
+            d = self._step(state, self._targets, now, 1.0 / REACH_RATE_HZ, twist)
         except YorError as e:
             self.cancel(f"whole-body IK: {e}")
             return
