@@ -225,11 +225,10 @@ class WorldReach:
             return  # the pose busy or an arm not measured: this step skipped
         with rt.locked() as now:
             off = [n for n in REACH_SUBSYSTEMS if rt.supervisor.state(n) is not State.ENABLED]
+            twist, _rate = rt.holds.motion(now)  # the base's measured motion: done at rest
         if off:
             self.cancel(f"{off[0]} is {rt.supervisor.state(off[0]).value}")
             return
-        with rt.locked() as now:
-            twist, _rate = rt.holds.motion(now)
         try:
             d = self._step(state, self._targets, now, 1.0 / REACH_RATE_HZ, twist)
         except YorError as e:
