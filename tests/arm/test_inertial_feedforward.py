@@ -71,6 +71,14 @@ def test_inertial_torques_are_zero_at_rest_and_do_not_disturb_gravity(model):
     np.testing.assert_array_equal(model.gravity_torques("left", HOME, 0.3), g0)
 
 
+def test_one_pass_gives_the_gravity_and_the_inertial_torques_of_the_separate_calls(model):
+    qdd = np.array([1.0, -2.0, 3.0, 0.5, -0.5, 1.5])
+    g, inertial = model.feedforward_torques("right", HOME, qdd, 0.3)
+    np.testing.assert_allclose(g, model.gravity_torques("right", HOME, 0.3), atol=1e-12)
+    np.testing.assert_allclose(inertial, model.inertial_torques("right", HOME, qdd, 0.3),
+                               atol=1e-12)
+
+
 def test_inertial_torques_refuse_bad_input_naming_it(model):
     with pytest.raises(ModelError, match="qdd_arm must have shape"):
         model.inertial_torques("left", HOME, np.zeros(5))
@@ -127,7 +135,7 @@ def test_the_controller_sends_its_references_acceleration_as_torque(model):
     # One step of the 8-bit torque field is 16/255 N*m: the first tick of the plan already
     # carries a change the drive sees (the position and velocity fields do ~15 ms later).
     assert np.abs(cmd.inertial).max() > 16.0 / 255.0
-    without = ArmController.from_model(model, "left", GAINS, inertia=None)
+    without = ArmController.from_model(model, "left", GAINS, dynamics=None)
     without.hold(0.0, HOME, np.zeros(6), 0.3)
     without.set_joint_target(HOME + np.array([0.3, -0.2, 0.2, 0.0, 0.0, 0.0]))
     np.testing.assert_array_equal(without.step(0.005, HOME, np.zeros(6), 0.3).inertial,
@@ -141,7 +149,7 @@ def _track(model: YorModel, inertia: bool) -> np.ndarray:
     m = mujoco.MjModel.from_xml_path(str(default_model_path()))
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     d = mujoco.MjData(m)
-    c = ArmController.from_model(model, "left", GAINS, **({} if inertia else {"inertia": None}))
+    c = ArmController.from_model(model, "left", GAINS, **({} if inertia else {"dynamics": None}))
     idx = model.joint_indices("left")
     qa, da = list(idx.qpos), list(idx.dof)
     d.qpos[qa] = HOME

@@ -44,8 +44,8 @@ from yor_host.core.errors import UnreachableError
 
 FloatArray = npt.NDArray[np.float64]
 GravityFn = Callable[[FloatArray, float], FloatArray]  # (q [rad] (6,), lift travel [m]) -> N*m
-# (q [rad] (6,), qdd [rad/s^2] (6,), lift travel [m]) -> M(q) qdd [N*m] (6,)
-InertiaFn = Callable[[FloatArray, FloatArray, float], FloatArray]
+# (q [rad] (6,), qdd [rad/s^2] (6,), lift travel [m]) -> (g(q), M(q) qdd) [N*m] (6,) each
+DynamicsFn = Callable[[FloatArray, FloatArray, float], tuple[FloatArray, FloatArray]]
 
 
 # A moving target (one with a velocity) is joined over this horizon: long enough against the
@@ -88,8 +88,9 @@ class ArmStatus:
 class ArmController:
     """The control step of ONE arm.
 
-    gravity: g(q, lift_travel_m) [N*m] (6,) from the robot model; inertia: M(q) qdd [N*m] (6,)
-    from the robot model, or None (the feed-forward then carries gravity alone); gains: the
+    gravity: g(q, lift_travel_m) [N*m] (6,) from the robot model; dynamics: (g(q), M(q) qdd)
+    [N*m] (6,) each from the robot model in one pass, used while the reference accelerates, or
+    None (the feed-forward then carries gravity alone); gains: the
     stiffness law's Kp/Kd; ik: the arm's `ArmIK` (needed for task-space targets only); limits:
     joint limits (default `JointLimits.piper()`); dt: the loop period [s] (one Ruckig sample per
     step).
@@ -108,11 +109,11 @@ class ArmController:
         tau_ff_max: float = ceilings.PIPER_MIT_TORQUE_FF_MAX_NM,
         ik_max_iters: int = 50,
         ik_seeds: Sequence[npt.ArrayLike] = (),
-        inertia: InertiaFn | None = None,
+        dynamics: DynamicsFn | None = None,
     ) -> None:
         self.arm = arm
         self.gravity = gravity
-        self.inertia = inertia
+        self.dynamics = dynamics
         self.gains = gains
         self.ik = ik
         self.limits = JointLimits.piper() if limits is None else limits
@@ -131,17 +132,18 @@ class ArmController:
     @classmethod
     def from_model(cls, model: Any, arm: str, gains: StiffnessGains, **kwargs: Any
                    ) -> ArmController:
-        """A controller on a `YorModel`: gravity from `model.gravity_torques(arm, q, lift)`, the
-        inertial feed-forward from `model.inertial_torques(arm, q, qdd, lift)`, IK
-        `ArmIK(model, arm)` (unless `ik=` / `inertia=` are given)."""
+        """A controller on a `YorModel`: gravity from `model.gravity_torques(arm, q, lift)`,
+        gravity and the inertial feed-forward from `model.feedforward_torques(arm, q, qdd,
+        lift)`, IK `ArmIK(model, arm)` (unless `ik=` / `dynamics=` are given)."""
         def gravity(q: FloatArray, lift_travel_m: float) -> FloatArray:
             return np.asarray(model.gravity_torques(arm, q, lift_travel_m), dtype=np.float64)
 
-        def inertia(q: FloatArray, qdd: FloatArray, lift_travel_m: float) -> FloatArray:
-            return np.asarray(model.inertial_torques(arm, q, qdd, lift_travel_m),
-                              dtype=np.float64)
+        def dynamics(q: FloatArray, qdd: FloatArray, lift_travel_m: float
+                     ) -> tuple[FloatArray, FloatArray]:
+            g, inertial = model.feedforward_torques(arm, q, qdd, lift_travel_m)
+            return np.asarray(g, dtype=np.float64), np.asarray(inertial, dtype=np.float64)
 
-        kwargs.setdefault("inertia", inertia)
+        kwargs.setdefault("dynamics", dynamics)
         if "ik" not in kwargs:
             kwargs["ik"] = ArmIK(model, arm, limits=kwargs.get("limits"))  # type: ignore[arg-type]
         return cls(arm, gravity, gains, **kwargs)
@@ -297,13 +299,16 @@ class ArmController:
             return self.hold(now, q, qd, lift_travel_m)
         qa, qda = self._measure(now, q, qd)
         q_ref, qd_ref, qdd_ref, _done = self.traj.step()
-        g = self.gravity(qa, lift_travel_m)
         # The reference's acceleration as torque (computed-torque feed-forward): the drive's
         # spring then carries only the model's error, not the arm's inertia, so the arm keeps up
         # with the reference instead of lagging it by M qdd / Kp; and the torque field moves on
-        # the tick a plan starts, before its jerk-limited position and velocity do.
-        inertial = (self.inertia(qa, qdd_ref, lift_travel_m)
-                    if self.inertia is not None and qdd_ref.any() else None)
+        # the tick a plan starts, before its jerk-limited position and velocity do. Gravity
+        # comes from the same pass over the model.
+        inertial: FloatArray | None = None
+        if self.dynamics is not None and qdd_ref.any():
+            g, inertial = self.dynamics(qa, qdd_ref, lift_travel_m)
+        else:
+            g = self.gravity(qa, lift_travel_m)
         cmd = stiffness_command(qa, qda, q_ref, qd_ref, g, self.gains, self.tau_ff_max,
                                 inertial=inertial)
         self._last_cmd = cmd

@@ -253,12 +253,27 @@ class YorModel:
         """Joint torques (N*m, J1..J6) that accelerate `arm` at `qdd_arm` [rad/s^2] from rest at
         `q_arm`: M(q) qdd, the arm's block of the joint-space inertia matrix including the
         joints' armature (the motors' reflected inertia), gravity excluded (see
-        `gravity_torques`). The other joints (the other arm, the lift, the base) are taken at
-        rest: their coupling into this arm's rows is not what this arm's drives control.
+        `gravity_torques`, and `feedforward_torques` for both in one pass). The other joints
+        (the other arm, the lift, the base) are taken at rest: their coupling into this arm's
+        rows is not what this arm's drives control."""
+        return self.feedforward_torques(arm, q_arm, qdd_arm, lift_travel_m,
+                                        gripper_rad=gripper_rad)[1]
 
-        Recursive Newton-Euler twice (with and without the acceleration; MuJoCo's ``mj_rne``
-        leaves the armature out, so it is added on the diagonal): no matrix is formed.
-        """
+    def feedforward_torques(
+        self,
+        arm: Arm,
+        q_arm: Sequence[float] | FloatArray,
+        qdd_arm: Sequence[float] | FloatArray,
+        lift_travel_m: float = 0.0,
+        *,
+        gripper_rad: float = 0.0,
+    ) -> tuple[FloatArray, FloatArray]:
+        """(g(q), M(q) qdd) [N*m] (6,) each: `gravity_torques` and `inertial_torques` from one
+        pass over the model (the arm's controller needs both every tick a plan accelerates).
+
+        Recursive Newton-Euler twice on one kinematics pass, without and with the acceleration
+        (MuJoCo's ``mj_rne`` leaves the armature out, so it is added on the diagonal): no
+        matrix is formed."""
         a = self._arm(arm)
         q = _as_vector("q_arm", q_arm, ARM_DOF)
         qdd = _as_vector("qdd_arm", qdd_arm, ARM_DOF)
@@ -267,14 +282,14 @@ class YorModel:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         ix = self._dof_ix[a]
-        mujoco.mj_rne(m, d, 0, self._bias)
+        mujoco.mj_rne(m, d, 0, self._bias)  # qvel is always zero here: gravity alone
         g = self._bias[ix]
         d.qacc[:] = 0.0
         d.qacc[ix] = qdd
         mujoco.mj_rne(m, d, 1, self._bias)
         d.qacc[ix] = 0.0
-        out: FloatArray = self._bias[ix] - g + m.dof_armature[ix] * qdd
-        return out
+        inertial: FloatArray = self._bias[ix] - g + m.dof_armature[ix] * qdd
+        return g, inertial
 
     def ee_pose(
         self,
