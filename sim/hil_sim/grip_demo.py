@@ -58,7 +58,9 @@ WALL_Y_M = 0.176  # side walls' centre planes, box frame
 WALL_TOP_M = 0.09  # side walls' top edge above the box origin
 LIFT_TRAVEL_M = 0.40  # shoulder at 1.00 m: the side walls are within reach from above
 GRASP_DEPTH_M = 0.02  # EE site below the wall's top edge at the grasp
-GRASP_OUTWARD_M = 0.003  # EE site outward of the wall's centre: clears the fixed jaw
+# EE site over the wall's centre plane: the fixed jaw (its face 6 mm inward of the site) clears
+# the wall's inner face (4 mm inward) by 2 mm; 3 mm outward put it 1 mm onto the wall's top edge
+GRASP_OUTWARD_M = 0.0
 PREGRASP_HEIGHT_M = 0.06  # pre-grasp above the grasp
 LIFT_HEIGHT_M = 0.05  # both task targets raised by this much
 HOLD_S = 1.0
@@ -204,20 +206,24 @@ def _box_qpos(sim: ArmsSim) -> tuple[int, int]:
     return int(m.jnt_qposadr[j]), int(m.jnt_dofadr[j])
 
 
-def run_grip(progress: Callable[[str], None] | None = None) -> GripResult:
+def run_grip(progress: Callable[[str], None] | None = None, hold_s: float = HOLD_S,
+             kill_the_host: bool = True) -> GripResult:
+    """The sequence of the module docstring; ``hold_s`` of simulated time held and measured
+    (then, with ``kill_the_host``, the host killed holding the box)."""
     say = progress or (lambda _s: None)
     sim = ArmsSim()
     grippers: Grippers | None = None
     try:
         grippers = Grippers(sim)
-        return _run(sim, grippers, say)
+        return _run(sim, grippers, say, hold_s, kill_the_host)
     finally:
         if grippers is not None:
             grippers.close()
         sim.close()
 
 
-def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None]) -> GripResult:
+def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None], hold_s: float = HOLD_S,
+         kill_the_host: bool = True) -> GripResult:
     world = sim.world
     m, d = world.model, world.data
     notes: list[str] = []
@@ -278,7 +284,7 @@ def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None]) -> GripResult:
     notes.append(f"box moved {(rel0 - rel_closed) * 1000:+.1f} mm relative to the EEs while "
                  "being raised (grip settling and arm sag under the load)")
     held, slip = 0.0, 0.0
-    for _ in range(int(HOLD_S / sim.period)):
+    for _ in range(int(hold_s / sim.period)):
         tick(up)
         slip = max(slip, abs(rel() - rel0), z_hold0 - float(d.qpos[bq + 2]))
         if float(d.qpos[bq + 2]) - z0 >= MIN_GAIN_M:
@@ -297,6 +303,8 @@ def _run(sim: ArmsSim, gr: Grippers, say: Callable[[str], None]) -> GripResult:
                      {s: sim.sup.state(f"gripper_{s}").value for s in SIDES})
     say(f"lifted: box +{gain * 1000:.1f} mm, slip {slip * 1000:.2f} mm, held {held:.2f} s, "
         f"both jaws in contact: {res.both_in_contact}")
+    if not kill_the_host:
+        return res
     res.host_dead = _kill_the_host(sim, gr, rel, bq)
     hd = res.host_dead
     say("host killed holding the box: Bus Watchdog stop after "

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from hil_sim.base_demo import BaseSim
@@ -149,6 +149,8 @@ speeds = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-2.
 
 
 @given(vx=speeds, vy=speeds, w=speeds, source=st.sampled_from(list(Source)))
+# found by hypothesis: hypot(vx, vy) overflows to inf (the oracle's, not the safety layer's)
+@example(vx=1.2711610061536462e+308, vy=1.2711610061536464e+308, w=0.0, source=Source.TELEOP)
 def test_the_caps_hold_for_every_input(policy_sim: BaseSim, vx: float, vy: float, w: float,
                                        source: Source) -> None:
     """Every step, and at steady state: the acceleration limits cannot mask a missing cap, so
@@ -171,10 +173,15 @@ def test_the_caps_hold_for_every_input(policy_sim: BaseSim, vx: float, vy: float
         out, _changes = s.sub.limit(cmd, k * s.period, s.period, k == 0, source)
         assert math.hypot(out.vx_mps, out.vy_mps) <= cap + 1e-9
         assert abs(out.omega_radps) <= yaw + 1e-9
-    norm = math.hypot(vx, vy)
-    scale = 1.0 if norm <= cap else cap / norm  # the norm is capped, the direction kept
-    assert out.vx_mps == pytest.approx(vx * scale, abs=1e-9)
-    assert out.vy_mps == pytest.approx(vy * scale, abs=1e-9)
+    # The norm is capped, the direction kept. The norm of two huge finite speeds overflows to
+    # inf: scaled by the larger first.
+    big = max(abs(vx), abs(vy))
+    ux, uy = (vx / big, vy / big) if big > 0 else (0.0, 0.0)
+    norm = big * math.hypot(ux, uy)
+    u = math.hypot(ux, uy)
+    want = (vx, vy) if norm <= cap else (cap * ux / u, cap * uy / u)
+    assert out.vx_mps == pytest.approx(want[0], abs=1e-9)
+    assert out.vy_mps == pytest.approx(want[1], abs=1e-9)
     assert out.omega_radps == pytest.approx(max(-yaw, min(yaw, w)), abs=1e-9)
 
 

@@ -167,22 +167,30 @@ def test_the_servos_control_table_moves_the_mujoco_jaw_and_reports_it_squeezing_
     assert jaws.torque_on == {"left": True, "right": True}
     assert jaws.jaw("left") == pytest.approx(0.4, abs=0.01)
     assert jaws.jaw("right") == pytest.approx(0.4, abs=0.01)
-    # The box's left wall against the left gripper's fixed jaw, facing the open moving jaw.
+    # The box's left wall against the left gripper's fixed jaw, facing the open moving jaw, as
+    # in a grasp: the wall's top edge 1 cm on the flange's side of the fixed jaw's middle (3 cm
+    # in from its tip), the rest of the box beyond the tips, touching nothing of the arm.
     mg, fg = jaws.moving_geom["left"], jaws.fixed_geom["left"]
     rf = d.geom_xmat[fg].reshape(3, 3)
     n = rf[:, 0] * (1.0 if np.dot(d.geom_xpos[mg] - d.geom_xpos[fg], rf[:, 0]) > 0 else -1.0)
-    zb = rf[:, 2] - np.dot(rf[:, 2], n) * n
-    zb /= np.linalg.norm(zb)
-    r_box = np.column_stack([np.cross(n, zb), n, zb])
+    tip = rf[:, 2] - np.dot(rf[:, 2], n) * n  # along the jaw, from the flange to its tip
+    tip /= np.linalg.norm(tip)
+    r_box = np.column_stack([np.cross(n, -tip), n, -tip])  # the box's top toward the flange
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, r_box.reshape(-1))
-    centre = d.geom_xpos[fg] + n * (m.geom_size[fg][0] + 0.004 + 0.0015)
+    wall = m.geom("box_wall_left")
+    centre = (d.geom_xpos[fg] + n * (m.geom_size[fg][0] + 0.004 + 0.0015)
+              + tip * (float(m.geom_size[wall.id][2]) - 0.010))
     qa, da = int(m.jnt_qposadr[m.joint("box").id]), int(m.jnt_dofadr[m.joint("box").id])
     d.qpos[qa:qa + 3] = centre - r_box @ m.geom_pos[m.geom("box_wall_left").id]
     d.qpos[qa + 3:qa + 7] = q
     d.qvel[da:da + 6] = 0.0
     mujoco.mj_forward(m, d)
     assert jaws.contacts()["left"][0] is False
+    box_geoms = {m.geom(n_).id for n_ in ("box_bottom", "box_wall_left", "box_wall_right",
+                                          "box_wall_front", "box_wall_back")}
+    assert not [c for c in d.contact[:d.ncon]
+                if (int(c.geom[0]) in box_geoms) != (int(c.geom[1]) in box_geoms)]
     for s in IDS:
         _command(dxl, s, -0.1, 450.0)  # close, squeezing with at most 450 mA
     run(1.0)

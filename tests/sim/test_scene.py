@@ -129,7 +129,9 @@ def test_robot_is_the_same_in_the_scene(robot: mujoco.MjModel, scene: mujoco.MjM
     assert scene.opt.timestep == robot.opt.timestep == 0.002
     assert scene.opt.integrator == robot.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     np.testing.assert_array_equal(scene.opt.gravity, robot.opt.gravity)
-    assert scene.opt.cone == robot.opt.cone and scene.opt.solver == robot.opt.solver
+    assert scene.opt.cone == robot.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC  # grasps hold
+    assert scene.opt.impratio == robot.opt.impratio == 10.0
+    assert scene.opt.solver == robot.opt.solver
 
 
 def test_the_host_model_of_the_robot_agrees_with_the_scene(scene: mujoco.MjModel) -> None:

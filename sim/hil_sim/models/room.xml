@@ -2,12 +2,15 @@
   The room of YOR's simulator: floor, four walls (6 m x 6 m, 1.5 m high), a light and a table.
   The project's own (MIT, this repository). No robot and no loose objects: hil_sim.scene attaches
   the robot's MJCF (yor_host/data/models/yor.xml) and the objects (box.xml) to this file.
-  The physics options are the world's: they stay in effect for everything attached.
+  The physics options are the world's: they stay in effect for everything attached. Elliptic
+  friction cones with impratio 10 (MuJoCo's advice for grasping): with the default pyramidal
+  cones and impratio 1 a box pinched by both grippers creeps out of the jaws under its own
+  weight (45 mm in 20 s, back on the table after ~5 s; elliptic: 1.9 mm; tests/sim/test_grip_demo.py).
   Frames: world z up, x forward (the robot's home heading), y left. Units: m, kg, rad.
 -->
 <mujoco model="yor">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast"/>
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <visual>
     <global offwidth="1280" offheight="960"/>
   </visual>

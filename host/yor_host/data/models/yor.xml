@@ -11,7 +11,9 @@
 -->
 <mujoco model="yor">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast"/>
+  <!-- the options of the simulated world (sim/hil_sim/models/room.xml), equal: elliptic friction
+       cones with impratio 10 hold a grasped object (the host computes no contacts) -->
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
 
   <default>
     <geom contype="1" conaffinity="1" condim="3" friction="0.8 0.005 0.0001"/>
