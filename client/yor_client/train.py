@@ -5,8 +5,13 @@ scikit-learn), and the trained policy as a :class:`~yor_client.policy.PolicyServ
 ``meta/info.json`` and ``data/*/*.parquet``: pyarrow, the ``train`` extra) and fits an MLP that
 maps an observation to a chunk of future actions, the paper's shape:
 
-- **Input**: the last ``context`` (3) states in the 19-D layout (oldest first, padded at the
-  episode's start with its first), and the environment state when the dataset has one
+- **Input**: the last ``context`` states in the 19-D layout (oldest first, padded at the
+  episode's start with its first; default 1: the newest of the observation's, whose context
+  is the paper's 3 -- a model takes any observation of ``context`` to ``MAX_CONTEXT`` states
+  and uses the newest ``context``. With the older states as inputs the policy learned to go on
+  doing what it had just done -- the velocity tells the demonstrations' phase apart, but in
+  closed loop it is the policy's own -- and failed every synthetic trial: docs/recording.md,
+  "Training"), and the environment state when the dataset has one
   (``observation.environment_state``: e.g. the box's and the bin's poses in the episode's world
   frame). Presented as the newest state, the older ones as differences from it (what moved:
   the velocity, which the raw states bury under their spread), the environment values (a
@@ -26,10 +31,19 @@ maps an observation to a chunk of future actions, the paper's shape:
 - **Model**: an MLP (``hidden``, default 2 x 256, ReLU) on inputs and outputs normalized by the
   training split's mean and standard deviation (a constant component: std 1), mean squared
   error over the normalized chunk, Adam (``lr`` 1e-3), minibatches of ``batch`` (256), float32.
-  **Input noise** (``noise``, 0.3): Gaussian noise of that many standard deviations on every
-  normalized input, fresh per minibatch: the policy in closed loop drifts off the
-  demonstrations' states and must have seen the states beside them (docs/recording.md,
-  "Training": without it the synthetic task's trials failed).
+  **State noise** (``noise``, 0.3): each minibatch's states are moved off the demonstrations
+  by Gaussian noise of ``noise`` times :data:`NOISE_SCALE_M` (per component, in the robot's
+  units: 2 cm for an EE position, 0.1 rad for its rotation vector, ...; the base's yaw turned,
+  its sin and cos kept on the circle), the whole context alike, fresh per minibatch, and the
+  inputs *and the targets* computed from the moved states: a displacement target then says
+  how to get from the moved state back to the demonstrated action, and an absolute one (the
+  grippers, the base in ``mixed``) stays what was demonstrated. The policy in closed loop
+  drifts off the demonstrations' states; this teaches it the way back (DART's idea, applied
+  to the recorded data). The environment state is not perturbed (it is exact when the policy
+  runs), but what is derived from it and the base (an object's position from the robot) moves
+  with the base. Noise on the normalized inputs with the targets kept (this module before)
+  taught the opposite: to keep a displacement wherever the state had drifted to
+  (docs/recording.md, "Training": the synthetic task's figures of both).
 - **Split**: by episode (``val_fraction``, 0.2; at least one of each), shuffled by ``seed``;
   early stopping when the held-out loss has not improved by 0.1 % for ``patience`` epochs, and
   the best epoch's weights are kept. Seeded: the same dataset, options and seed give the same
@@ -71,9 +85,9 @@ import numpy.typing as npt
 from yor_client.errors import ClientError, MessageError
 from yor_client.policy import ACTION_DIM, MAX_CHUNK, MAX_CONTEXT, STATE_NAMES, Observation
 
-__all__ = ["ACTION_KEY", "ENVIRONMENT_KEY", "FORMAT", "STATE_KEY", "BCPolicy", "Demonstrations",
-           "Features", "TrainError", "TrainOptions", "TrainResult", "load_demonstrations",
-           "train"]
+__all__ = ["ACTION_KEY", "ENVIRONMENT_KEY", "FORMAT", "NOISE_SCALE_M", "NOISE_SCALE_YAW_RAD",
+           "STATE_KEY", "BCPolicy", "Demonstrations", "Features", "TrainError", "TrainOptions",
+           "TrainResult", "load_demonstrations", "noisy_batch", "perturb", "train"]
 
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
@@ -91,6 +105,13 @@ _BX, _BY, _BSIN, _BCOS, _LIFT = 14, 15, 16, 17, 18
 #: vector, lift); the grippers as they are; the base as (dx, dy) in its frame and dyaw.
 _DELTA: Final[tuple[int, ...]] = (0, 1, 2, 3, 4, 5, 7, 8, 9, 10, 11, 12, 18)
 _DELTA_MASK: Final[F64] = np.isin(np.arange(ACTION_DIM), _DELTA).astype(np.float64)
+#: The state noise's standard deviation per 19-D component at ``noise`` 1 (the module
+#: docstring): EE positions 2 cm, rotation vectors 0.1 rad, grippers 0.1 (their unit: rad on
+#: YOR), the base's position 10 cm, the lift 2 cm; the base's (sin, cos) 0: its yaw is turned
+#: by :data:`NOISE_SCALE_YAW_RAD` instead.
+NOISE_SCALE_M: Final[F64] = np.array([0.02] * 3 + [0.1] * 3 + [0.1] + [0.02] * 3 + [0.1] * 3
+                                     + [0.1] + [0.1, 0.1, 0.0, 0.0] + [0.02])
+NOISE_SCALE_YAW_RAD: Final[float] = 0.1
 
 
 class TrainError(ClientError, ValueError):
@@ -378,22 +399,47 @@ class Features:
         return a
 
 
-def _windows(demo: Demonstrations, episodes: Sequence[int], feats: Features
-             ) -> tuple[F64, F64, F64, F64]:
-    """(inputs, targets, newest states, future actions) of every frame of ``episodes``."""
-    xs, ys, ss, fs = [], [], [], []
+def _raw_windows(demo: Demonstrations, episodes: Sequence[int], feats: Features
+                 ) -> tuple[F64, F64 | None, F64]:
+    """(contexts (N, C, 19), environments (N, E) or None, future actions (N, K, 19)) of every
+    frame of ``episodes``."""
+    cs, es, fs = [], [], []
     for e in episodes:
         st, ac = demo.states[e], demo.actions[e]
         n = len(st)
         t = np.arange(n)
-        ctx = st[np.maximum(0, t[:, None] - np.arange(feats.context - 1, -1, -1)[None, :])]
-        fut = ac[np.minimum(n - 1, t[:, None] + np.arange(feats.chunk)[None, :])]
-        env = demo.environment[e] if demo.environment is not None else None
-        xs.append(feats.inputs(ctx, env))
-        ys.append(feats.targets(st, fut))
-        ss.append(st)
-        fs.append(fut)
-    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ss), np.concatenate(fs)
+        cs.append(st[np.maximum(0, t[:, None] - np.arange(feats.context - 1, -1, -1)[None, :])])
+        fs.append(ac[np.minimum(n - 1, t[:, None] + np.arange(feats.chunk)[None, :])])
+        if demo.environment is not None:
+            es.append(demo.environment[e])
+    return np.concatenate(cs), (np.concatenate(es) if es else None), np.concatenate(fs)
+
+
+def perturb(ctx: F64, noise: float, rng: np.random.Generator) -> F64:
+    """The contexts (N, C, 19) moved by the state noise (the module docstring): one draw per
+    context, every state of it moved alike (its velocity kept)."""
+    n = len(ctx)
+    out = ctx + (rng.standard_normal((n, ACTION_DIM)) * (noise * NOISE_SCALE_M))[:, None, :]
+    dyaw = (rng.standard_normal(n) * (noise * NOISE_SCALE_YAW_RAD))[:, None]
+    c, sn = np.cos(dyaw), np.sin(dyaw)
+    out[..., _BSIN] = ctx[..., _BSIN] * c + ctx[..., _BCOS] * sn
+    out[..., _BCOS] = ctx[..., _BCOS] * c - ctx[..., _BSIN] * sn
+    return out
+
+
+def noisy_batch(feats: Features, ctx: F64, env: F64 | None, future: F64, noise: float,
+                rng: np.random.Generator) -> tuple[F64, F64]:
+    """(inputs, targets) of contexts moved by the state noise (:func:`perturb`): both from the
+    moved states, the environment as it is."""
+    moved = perturb(ctx, noise, rng)
+    return feats.inputs(moved, env), feats.targets(moved[:, -1], future)
+
+
+def _windows(demo: Demonstrations, episodes: Sequence[int], feats: Features
+             ) -> tuple[F64, F64, F64, F64]:
+    """(inputs, targets, newest states, future actions) of every frame of ``episodes``."""
+    ctx, env, fut = _raw_windows(demo, episodes, feats)
+    return feats.inputs(ctx, env), feats.targets(ctx[:, -1], fut), ctx[:, -1], fut
 
 
 # -- the network -------------------------------------------------------------------------------
@@ -442,7 +488,7 @@ def _eval_loss(weights: Sequence[tuple[F32, F32]], x: F32, t: F32, batch: int = 
 class TrainOptions:
     """What :func:`train` does (the module docstring)."""
 
-    context: int = 3
+    context: int = 1
     chunk: int = 10
     hidden: tuple[int, ...] = (256, 256)
     epochs: int = 100
@@ -560,7 +606,8 @@ def _train(dataset: str | Path | Demonstrations, options: TrainOptions,
     val_eps, train_eps = sorted(order[:n_val].tolist()), sorted(order[n_val:].tolist())
     env_names = demo.environment_names if options.environment else ()
     feats = Features(options.context, options.chunk, env_names, options.actions)
-    x_tr, y_tr, _, _ = _windows(demo, train_eps, feats)
+    c_tr, e_tr, f_tr = _raw_windows(demo, train_eps, feats)
+    x_tr, y_tr = feats.inputs(c_tr, e_tr), feats.targets(c_tr[:, -1], f_tr)
     x_va, y_va, s_va, f_va = _windows(demo, val_eps, feats)
     x_mean, y_mean = x_tr.mean(axis=0), y_tr.mean(axis=0)
     x_std, y_std = x_tr.std(axis=0), y_tr.std(axis=0)
@@ -591,11 +638,14 @@ def _train(dataset: str | Path | Demonstrations, options: TrainOptions,
         total = 0.0
         for i in range(0, n, options.batch):
             idx = perm[i:i + options.batch]
-            xb = xn_tr[idx]
-            if options.noise > 0:  # the inputs perturbed: see the module docstring
-                xb = xb + rng.standard_normal(xb.shape, dtype=np.float32) * np.float32(
-                    options.noise)
-            loss, grads = _loss_and_grads(weights, xb, yn_tr[idx])
+            if options.noise > 0:  # the states moved, inputs and targets from them
+                x_b, y_b = noisy_batch(feats, c_tr[idx], None if e_tr is None else e_tr[idx],
+                                       f_tr[idx], options.noise, rng)
+                xb = ((x_b - x_mean) / x_std).astype(np.float32)
+                yb = ((y_b - y_mean) / y_std).astype(np.float32)
+            else:
+                xb, yb = xn_tr[idx], yn_tr[idx]
+            loss, grads = _loss_and_grads(weights, xb, yb)
             total += loss * len(idx)
             step += 1
             lr_t = options.lr * math.sqrt(1.0 - b2 ** step) / (1.0 - b1 ** step)
@@ -696,13 +746,17 @@ class BCPolicy:
         return np.asarray(_forward(self.weights, xn), np.float64) * self.y_std + self.y_mean
 
     def predict(self, states: npt.ArrayLike, environment: npt.ArrayLike | None = None) -> F64:
-        """The (chunk, 19) actions for ``states`` ((context, 19), oldest first) and the
-        environment ((E,), or (context, E): its newest row), checked as :meth:`__call__`."""
+        """The (chunk, 19) actions for ``states`` ((C, 19), oldest first, C from the model's
+        context to ``MAX_CONTEXT``: the newest ``context`` are used) and the environment ((E,),
+        or (C, E): its newest row), checked as :meth:`__call__`."""
         st = np.asarray(states, dtype=np.float64)
-        if st.shape != (self.context, ACTION_DIM):
-            raise MessageError("state", f"the model takes {self.context} states of "
-                                        f"{ACTION_DIM} (its context: yor policy run --context "
-                                        f"{self.context}), got shape {st.shape}")
+        if (st.ndim != 2 or st.shape[1] != ACTION_DIM
+                or not self.context <= st.shape[0] <= MAX_CONTEXT):
+            raise MessageError("state", f"the model takes {self.context} to {MAX_CONTEXT} "
+                                        f"states of {ACTION_DIM} (the newest {self.context} "
+                                        f"used: yor policy run --context {self.context} or "
+                                        f"more), got shape {st.shape}")
+        st = st[-self.context:]
         names = self.environment_names
         env: F64 | None = None
         if environment is not None:
@@ -710,7 +764,7 @@ class BCPolicy:
             if not names:
                 raise MessageError("environment", f"the model was trained without an "
                                                   f"environment state; got shape {env.shape}")
-            if env.ndim == 2 and env.shape[0] == self.context:
+            if env.ndim == 2 and env.shape[0] == len(np.asarray(states)):
                 env = env[-1]
             if env.shape != (len(names),):
                 raise MessageError("environment", f"the model takes {len(names)} values "

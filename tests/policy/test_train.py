@@ -21,10 +21,14 @@ from yor_client.errors import MessageError
 from yor_client.train import (
     ENVIRONMENT_KEY,
     FORMAT,
+    NOISE_SCALE_M,
     BCPolicy,
+    Features,
     TrainError,
     TrainOptions,
     load_demonstrations,
+    noisy_batch,
+    perturb,
     train,
 )
 
@@ -39,7 +43,7 @@ from yor_host.record.dataset import DatasetWriter, Episode, yor_features
 REPO = Path(__file__).resolve().parents[2]
 #: No input noise: it is for the closed loop (docs/recording.md) and costs accuracy on 19
 #: training episodes; the tests here are about the fit.
-SMALL = TrainOptions(hidden=(128, 128), epochs=100, seed=0, noise=0.0)
+SMALL = TrainOptions(hidden=(128, 128), epochs=100, seed=0, noise=0.0, context=3)
 
 
 @pytest.fixture(scope="module")
@@ -193,7 +197,7 @@ def test_an_observation_that_does_not_match_the_model_is_refused_naming_the_fiel
 
 def test_a_model_trained_without_the_environment_refuses_one(dataset: Path) -> None:
     policy, _ = train(dataset, TrainOptions(hidden=(8,), epochs=1, environment=False))
-    assert policy.environment_names == () and policy.features.n_in == 3 * 19
+    assert policy.context == 1 and policy.environment_names == () and policy.features.n_in == 19
     assert policy(_obs()).shape == (10, 19)
     with pytest.raises(MessageError) as e:
         policy(_obs(environment=np.ones(5)))
@@ -304,3 +308,59 @@ def test_several_datasets_train_as_one_and_a_different_environment_is_refused(
     bare = load_demonstrations(tmp_path / "more", environment=False)
     with pytest.raises(TrainError, match="more: environment"):
         combine([one, bare])
+
+
+def test_the_state_noise_moves_the_whole_context_and_keeps_the_yaw_on_the_circle() -> None:
+    rng = np.random.default_rng(0)
+    st, _ = expert.episode(_fresh(1)[0])
+    ctx = np.stack([st[10:13], st[100:103], st[200:203]])  # (3 contexts, 3 states, 19)
+    moved = perturb(ctx, 0.3, rng)
+    d = moved - ctx
+    assert np.abs(d[..., :14]).max() > 1e-3  # moved
+    np.testing.assert_allclose(d[:, 0, :16], d[:, 2, :16], atol=1e-12)  # every state alike:
+    np.testing.assert_allclose(d[:, 1, :16], d[:, 2, :16], atol=1e-12)  # the velocity kept
+    np.testing.assert_allclose(np.hypot(moved[..., 16], moved[..., 17]), 1.0, atol=1e-12)
+    turn = np.arctan2(moved[..., 16], moved[..., 17]) - np.arctan2(ctx[..., 16], ctx[..., 17])
+    assert np.ptp(np.remainder(turn + np.pi, 2 * np.pi), axis=1).max() < 1e-9  # one turn each
+    # The scale: 0.3 of NOISE_SCALE_M (2 cm for an EE position) over many draws.
+    many = perturb(np.repeat(ctx[:1], 4000, axis=0), 0.3, rng) - ctx[:1]
+    for i in (0, 14):  # an EE's x, the base's x
+        want = 0.3 * NOISE_SCALE_M[i]
+        assert abs(float(many[:, -1, i].std()) - want) < 0.05 * want
+
+
+def test_a_noisy_batch_teaches_the_way_back_to_the_demonstrated_action() -> None:
+    """The targets come from the moved states: a displacement target (EE, lift) is the
+    demonstrated action minus the *moved* state; an absolute one (grippers, the base in
+    ``mixed``) stays the demonstrated action; the environment is not moved."""
+    env = _fresh(1)[0]
+    st, ac = expert.episode(env)
+    feats = Features(1, 10, expert.ENV_NAMES, "mixed")
+    k = np.arange(20, 220, 20)
+    ctx = st[k][:, None, :]
+    fut = ac[np.minimum(len(ac) - 1, k[:, None] + np.arange(10)[None, :])]
+    envs = np.repeat(env[None], len(k), axis=0)
+    x, y = noisy_batch(feats, ctx, envs, fut, 0.3, np.random.default_rng(1))
+    moved = x[:, :19]
+    assert np.abs(moved[:, :14] - st[k][:, :14]).max() > 1e-3
+    a = feats.actions(moved, y)  # back to actions from the moved state: the demonstrated ones
+    np.testing.assert_allclose(a[..., :16], fut[..., :16], atol=1e-9)
+    np.testing.assert_allclose(a[..., 18], fut[..., 18], atol=1e-9)
+    y3 = y.reshape(len(k), 10, 19)
+    np.testing.assert_allclose(y3[..., 0:3], fut[..., 0:3] - moved[:, None, 0:3], atol=1e-12)
+    np.testing.assert_allclose(y3[..., 6], fut[..., 6], atol=1e-12)  # a gripper: absolute
+    np.testing.assert_allclose(x[:, 19:21], envs[:, 0:2], atol=1e-12)  # box x, y: as given
+
+
+def test_a_model_uses_the_newest_states_of_a_longer_observation(dataset: Path) -> None:
+    policy, _ = train(dataset, TrainOptions(hidden=(8,), epochs=1))  # the default context, 1
+    assert policy.context == 1
+    env = _fresh(1)[0]
+    st, _ = expert.episode(env)
+    for n in (1, 2, 3):
+        np.testing.assert_array_equal(policy.predict(st[40 - n:40], env),
+                                      policy.predict(st[39:40], env))
+    for bad in (np.zeros((0, 19)), np.zeros((p.MAX_CONTEXT + 1, 19)), np.zeros((3, 18))):
+        with pytest.raises(MessageError) as e:
+            policy.predict(bad, env)
+        assert e.value.field == "state" and f"1 to {p.MAX_CONTEXT} states" in e.value.limit

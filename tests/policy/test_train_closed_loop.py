@@ -25,4 +25,4 @@ def test_the_default_policy_clones_the_pick_and_place_in_closed_loop(tmp_path: P
     ok = sum(e is not None and e < 0.10 for e in errors)
     print(f"{ok}/30 succeeded; {res.epochs} epochs, {res.seconds} s; drop errors (mm): "
           f"{[None if e is None else round(1000 * e) for e in errors]}")
-    assert ok >= 15, errors
+    assert ok >= 20, errors  # 27 measured (docs/recording.md); the inputs-noise of before: 25

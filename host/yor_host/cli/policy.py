@@ -232,7 +232,8 @@ def register(sub: Subparsers) -> None:
     t.add_argument("--epochs", type=int, default=100, help="at most this many (default 100)")
     t.add_argument("--seed", type=int, default=0, help="the split's, the init's and the "
                                                        "batches' seed (default 0)")
-    t.add_argument("--context", type=int, default=3, help="states in (default 3)")
+    t.add_argument("--context", type=int, default=1,
+                   help="states in (default 1: the newest; docs/recording.md, Training)")
     t.add_argument("--chunk", type=int, default=10, help="actions out (default 10)")
     t.add_argument("--hidden", type=int, nargs="+", default=[256, 256], metavar="N",
                    help="hidden layer widths (default 256 256)")
@@ -243,7 +244,7 @@ def register(sub: Subparsers) -> None:
     t.add_argument("--actions", choices=["mixed", "relative", "absolute"], default="mixed",
                    help="the action representation (default mixed: docs/recording.md)")
     t.add_argument("--noise", type=float, default=0.3,
-                   help="std of the noise added to the normalized inputs while training "
+                   help="the state noise while training, times NOISE_SCALE_M per component "
                         "(default 0.3; 0: none): docs/recording.md, Training")
     t.add_argument("--no-environment", action="store_true",
                    help="ignore the dataset's observation.environment_state")
