@@ -56,7 +56,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hil_sim import recycle_scene as rs
-from hil_sim.remote_demo import SUPERVISED, RemoteDemo
+from hil_sim.remote_demo import GRASP_HEIGHT_M, SUPERVISED, RemoteDemo
 from hil_sim.remote_procs import RemoteDemoError, acquire, quat_down, world_t_lift_top
 from yor_host.kinematics.se2 import SE2
 
@@ -69,11 +69,17 @@ ENVIRONMENT_NAMES: Final[tuple[str, ...]] = (
     "box.x_m", "box.y_m", "box.yaw_rad", "bin.x_m", "bin.y_m", "bin.yaw_rad",
     "pillar.x_m", "pillar.y_m")
 LEASE_S: Final[float] = 5.0
-# The grasp (hil_sim.grip_demo's geometry but a lower pre-grasp), the raise: the arms by
+# The grasp (hil_sim.grip_demo's geometry; its pre-grasp 5 mm higher), the raise: the arms by
 # RAISE_M (EE pointing down, the PiPER reaches ~6 cm above the grasp), the lift by LIFT_RAISE_M.
-GRASP_DEPTH_M: Final[float] = 0.05  # EE site below the wall's top edge (grip demo: 0.02): a
-# carry of ~20 s lets a 2 cm pinch creep out of the jaws (MuJoCo's soft contacts)
-PREGRASP_M: Final[float] = 0.035 + GRASP_DEPTH_M - 0.02  # the same height above the wall's top
+GRASP_DEPTH_M: Final[float] = 0.02  # EE site below the wall's top edge (as the grip demo; with
+# the world's elliptic friction cones a 2 cm pinch holds the box over a carry: 1.9 mm in 20 s)
+# The pre-grasp: the EE site 45 mm above the wall's top edge (the jaws' tips reach ~15 mm past the
+# site: 15 mm, as before, swept them along the wall's top and pushed the box 1-2 cm)
+PREGRASP_M: Final[float] = 0.045 + GRASP_DEPTH_M
+#: The lift's height for the grasp: 3 cm above the remote demo's, as the pinch went 3 cm up the
+#: wall (GRASP_DEPTH_M 0.05 -> 0.02): every EE target keeps its height relative to the shoulder,
+#: within the PiPER's reach with the EE pointing down (~6 cm above the old grasp).
+LIFT_GRASP_M: Final[float] = GRASP_HEIGHT_M + 0.03
 APPROACH_M: Final[tuple[float, float]] = (0.04, PREGRASP_M - 0.005)  # outward, above the grasp
 
 RAISE_M: Final[float] = 0.04
@@ -383,6 +389,7 @@ class RecycleEpisode(RemoteDemo):
         self.scene_seed = scene_seed
         self.layout = rs.layout(scene_seed)
         self.sim_args = ["--scene", "recycle", "--scene-seed", str(scene_seed)]
+        self.lift_target_m = LIFT_GRASP_M
 
     def prepare(self, c: Any) -> None:
         """Processes up, every subsystem enabled, the lease taken, the lift at the grasp

@@ -120,7 +120,7 @@ def test_every_arm_target_of_the_expert_is_reachable_over_the_box_ranges() -> No
     ctrl = {s: ArmController.from_model(model, s, gains, dt=0.005, limits=arm_limits(cfg.arms))
             for s in ("left", "right")}
     w = ArmWorld()
-    w.set_lift_travel(0.40, teleport=True)  # the episodes' 1.00 m shoulder
+    w.set_lift_travel(rd.LIFT_GRASP_M - cfg.lift.shoulder_height_min_m, teleport=True)
     mujoco.mj_forward(w.model, w.data)
     top = w.model.site("lift_top").id
     tp, tr = w.data.site_xpos[top].copy(), w.data.site_xmat[top].reshape(3, 3).copy()
