@@ -92,7 +92,7 @@ __all__ = ["ACTION_KEY", "ENVIRONMENT_KEY", "FORMAT", "NOISE_SCALE_M", "NOISE_SC
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 
-FORMAT: Final[str] = "yor-bc-mlp/1"
+FORMAT: Final[str] = "yor-bc-mlp/2"
 STATE_KEY: Final[str] = "observation.state"
 ACTION_KEY: Final[str] = "action"
 ENVIRONMENT_KEY: Final[str] = "observation.environment_state"
@@ -281,6 +281,63 @@ def _wrap(a: F64) -> F64:
     return np.asarray((a + math.pi) % (2.0 * math.pi) - math.pi, dtype=np.float64)
 
 
+#: The components a policy's actions are clipped to their demonstrated range in (positions,
+#: grippers, the base's position, the lift; not the rotations and the yaw's sin and cos).
+_CLIPPED: Final[tuple[int, ...]] = (0, 1, 2, 6, 7, 8, 9, 13, 14, 15, 18)
+
+#: The arms' rotation vectors in the 19-D layout (EE orientation relative to the top of the lift).
+_ROTS: Final[tuple[int, int]] = (3, 10)
+
+
+def _quat(v: F64) -> F64:
+    """(..., 4) unit quaternions (w, x, y, z) of (..., 3) rotation vectors."""
+    th = np.linalg.norm(v, axis=-1, keepdims=True)
+    k = np.where(th > 1e-9, np.sin(0.5 * th) / np.maximum(th, 1e-300), 0.5 - th * th / 48.0)
+    return np.concatenate([np.cos(0.5 * th), v * k], axis=-1)
+
+
+def _rotvec(q: F64) -> F64:
+    """(..., 3) rotation vectors (angle at most pi) of (..., 4) unit quaternions."""
+    q = np.where(q[..., :1] < 0.0, -q, q)
+    n = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+    th = 2.0 * np.arctan2(n, q[..., :1])
+    k = np.where(n > 1e-9, th / np.maximum(n, 1e-300), 2.0)
+    return np.asarray(q[..., 1:] * k, dtype=np.float64)
+
+
+def _qmul(a: F64, b: F64) -> F64:
+    aw, ax, ay, az = (a[..., i] for i in range(4))
+    bw, bx, by, bz = (b[..., i] for i in range(4))
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw],
+                    axis=-1)
+
+
+def _qinv(q: F64) -> F64:
+    return np.asarray(q * np.array([1.0, -1.0, -1.0, -1.0]), dtype=np.float64)
+
+
+def _rot6(v: F64) -> F64:
+    """(..., 6): the first two columns of the rotation matrices of (..., 3) rotation vectors
+    (continuous, unlike a rotation vector near pi, whose sign flips: the EE pointing down)."""
+    w, x, y, z = (_quat(v)[..., i] for i in range(4))
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
+                     2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], axis=-1)
+
+
+def rotation_between(frm: F64, to: F64) -> F64:
+    """The rotation vector of ``frm``^-1 ``to`` (both (..., 3) rotation vectors): the turn from
+    one orientation to the other in the first's frame, short even where the two vectors are
+    near pi with opposite signs (the same orientation)."""
+    return _rotvec(_qmul(_qinv(_quat(frm)), _quat(to)))
+
+
+def rotate_by(frm: F64, turn: F64) -> F64:
+    """The rotation vector of ``frm`` turned by ``turn`` in its own frame
+    (:func:`rotation_between`'s inverse)."""
+    return _rotvec(_qmul(_quat(frm), _quat(turn)))
+
+
 class Features:
     """The input and output representations (the module docstring): :meth:`inputs` of (N, C,
     19) contexts and (N, E) environments, :meth:`targets` of the newest states and (N, K, 19)
@@ -302,9 +359,15 @@ class Features:
                 objects.append((obj, i, env.index(obj + ".y_m"),
                                 env.index(yaw) if yaw in env else None))
         self._objects = objects
-        names = list(STATE_NAMES)
+        names = []
+        for i, n in enumerate(STATE_NAMES):
+            if i in _ROTS:  # the orientation as two columns of its matrix
+                arm = n.split(".")[0]
+                names += [f"{arm}.ee_R[{r},{c}]" for c in (0, 1) for r in (0, 1, 2)]
+            elif i - 1 not in _ROTS and i - 2 not in _ROTS:
+                names.append(n)
         for j in range(1, context):
-            names += [f"{n}[t-{j}]-[t]" for n in STATE_NAMES]
+            names += [f"{n}[t-{j}]-[t]" for n in STATE_NAMES]  # rotations: the turn from [t]
         for i, n in enumerate(env):
             names += [f"sin({n})", f"cos({n})"] if i in self._yaws else [n]
         for obj, _, _, yaw_i in objects:
@@ -332,9 +395,18 @@ class Features:
 
     def inputs(self, ctx: F64, env: F64 | None) -> F64:
         s = ctx[:, -1]
-        parts = [s]
+        parts = []
+        a = 0
+        for r in _ROTS:
+            parts += [s[:, a:r], _rot6(s[:, r:r + 3])]
+            a = r + 3
+        parts.append(s[:, a:])
         for j in range(1, self.context):
-            parts.append(ctx[:, self.context - 1 - j] - s)
+            d = ctx[:, self.context - 1 - j] - s
+            for r in _ROTS:
+                d[:, r:r + 3] = rotation_between(s[:, r:r + 3], ctx[:, self.context - 1 - j,
+                                                                    r:r + 3])
+            parts.append(d)
         if self.environment_names:
             if env is None:
                 raise MessageError("environment", f"the model needs "
@@ -362,11 +434,13 @@ class Features:
             return future.reshape(len(future), -1)
         if self.mode == "mixed":
             y = future - s[:, None, :] * _DELTA_MASK
+            self._turns(s, future, y)
             return y.reshape(len(future), -1)
         y = np.empty((*future.shape[:2], len(self.output_names)))
         sb = s[:, None, :]
         y[..., :14] = future[..., :14]
         y[..., list(_DELTA[:-1])] -= sb[..., list(_DELTA[:-1])]
+        self._turns(s, future, y)
         yaw = _yaw(s)[:, None]
         c, sn = np.cos(yaw), np.sin(yaw)
         dx, dy = future[..., _BX] - sb[..., _BX], future[..., _BY] - sb[..., _BY]
@@ -376,11 +450,26 @@ class Features:
         y[..., 17] = future[..., _LIFT] - sb[..., _LIFT]
         return y.reshape(len(future), -1)
 
+    @staticmethod
+    def _turns(s: F64, future: F64, y: F64) -> None:
+        """The displacement targets' rotations: the turn from the measured orientation to the
+        commanded one (in the EE's frame), not the difference of two rotation vectors (which
+        jumps by 2 pi when one of them flips sign near pi)."""
+        for r in _ROTS:
+            y[..., r:r + 3] = rotation_between(
+                np.broadcast_to(s[:, None, r:r + 3], future[..., r:r + 3].shape),
+                future[..., r:r + 3])
+
     def actions(self, s: F64, y: F64) -> F64:
         """(N, K, 19) actions of the newest states (N, 19) and (N, K * D) targets."""
         y = y.reshape(len(y), self.chunk, len(self.output_names))
         if self.mode in ("absolute", "mixed"):
             a = y + s[:, None, :] * _DELTA_MASK if self.mode == "mixed" else y.copy()
+            if self.mode == "mixed":
+                for r in _ROTS:
+                    a[..., r:r + 3] = rotate_by(
+                        np.broadcast_to(s[:, None, r:r + 3], y[..., r:r + 3].shape),
+                        y[..., r:r + 3])
             norm = np.hypot(a[..., _BSIN], a[..., _BCOS])
             yaw = np.where(norm > 1e-6, np.arctan2(a[..., _BSIN], a[..., _BCOS]),
                            _yaw(s)[:, None])
@@ -390,6 +479,9 @@ class Features:
         sb = s[:, None, :]
         a[..., :14] = y[..., :14]
         a[..., list(_DELTA[:-1])] += sb[..., list(_DELTA[:-1])]
+        for r in _ROTS:
+            a[..., r:r + 3] = rotate_by(np.broadcast_to(sb[..., r:r + 3], y[..., r:r + 3].shape),
+                                        y[..., r:r + 3])
         yaw = _yaw(s)[:, None]
         c, sn = np.cos(yaw), np.sin(yaw)
         a[..., _BX] = sb[..., _BX] + c * y[..., 14] - sn * y[..., 15]
@@ -675,7 +767,7 @@ def _train(dataset: str | Path | Demonstrations, options: TrainOptions,
             break
     val_loss, best_epoch, train_loss, kept = best
     policy = BCPolicy(kept, x_mean, x_std, y_mean, y_std, feats, demo.fingerprint,
-                      str(demo.root))
+                      str(demo.root), action_range=(f_tr.min(axis=(0, 1)), f_tr.max(axis=(0, 1))))
     pred = feats.actions(s_va, policy._raw(x_va))
     result = TrainResult(
         episodes=n_ep, frames=demo.frames, train_episodes=len(train_eps),
@@ -719,9 +811,16 @@ class BCPolicy:
 
     def __init__(self, weights: Sequence[tuple[F32, F32]], x_mean: F64, x_std: F64,
                  y_mean: F64, y_std: F64, features: Features, fingerprint: str,
-                 dataset: str = "", summary: dict[str, Any] | None = None) -> None:
+                 dataset: str = "", summary: dict[str, Any] | None = None,
+                 action_range: tuple[F64, F64] | None = None) -> None:
         self.weights = [(np.asarray(w, np.float32), np.asarray(b, np.float32))
                         for w, b in weights]
+        #: (lowest, highest) of each 19-D component over the training actions: the chunk's
+        #: positions, grippers, base position and lift are clipped to it (a regressor's output
+        #: past a closed gripper's -0.1 rad is refused by the supervisor, naming the travel)
+        self.action_range = (None if action_range is None else
+                             (np.asarray(action_range[0], np.float64),
+                              np.asarray(action_range[1], np.float64)))
         self.x_mean, self.x_std = np.asarray(x_mean, np.float64), np.asarray(x_std, np.float64)
         self.y_mean, self.y_std = np.asarray(y_mean, np.float64), np.asarray(y_std, np.float64)
         self.features = features
@@ -777,6 +876,10 @@ class BCPolicy:
                 raise MessageError(what, "must be finite")
         x = self.features.inputs(st[None], None if env is None else env[None])
         out = np.asarray(self.features.actions(st[-1:], self._raw(x))[0], np.float64)
+        if self.action_range is not None:
+            lo, hi = self.action_range
+            idx = list(_CLIPPED)
+            out[:, idx] = np.clip(out[:, idx], lo[idx], hi[idx])
         if not np.isfinite(out).all():
             raise MessageError("actions", "the model's chunk is not finite")
         return out
@@ -805,6 +908,8 @@ class BCPolicy:
             "y_std": self.y_std, "dataset_fingerprint": np.array(self.fingerprint),
             "dataset": np.array(self.dataset),
             "summary": np.array(json.dumps(self.summary, sort_keys=True))}
+        if self.action_range is not None:
+            arrays["action_min"], arrays["action_max"] = self.action_range
         for i, (w, b) in enumerate(self.weights):
             arrays[f"w{i}"], arrays[f"b{i}"] = w, b
         tmp = p.with_name(p.name + ".tmp")
@@ -883,6 +988,17 @@ class BCPolicy:
                 for key in ("x_std", "y_std"):
                     if not (norm[key] > 0).all():
                         raise TrainError(key, "must be positive")
+                action_range = None
+                if "action_min" in z.files or "action_max" in z.files:
+                    lo, hi = z["action_min"], z["action_max"]
+                    for key, a in (("action_min", lo), ("action_max", hi)):
+                        if a.shape != (ACTION_DIM,) or a.dtype.kind != "f" \
+                                or not np.isfinite(a).all():
+                            raise TrainError(key, f"{a.dtype}{a.shape}, expected finite "
+                                                  f"({ACTION_DIM},)")
+                    if not (lo <= hi).all():
+                        raise TrainError("action_min", "above action_max")
+                    action_range = (np.asarray(lo, np.float64), np.asarray(hi, np.float64))
                 summary = json.loads(_text(z, "summary")) if "summary" in z.files else {}
                 dataset = _text(z, "dataset") if "dataset" in z.files else ""
                 fingerprint = _text(z, "dataset_fingerprint")
@@ -891,4 +1007,4 @@ class BCPolicy:
                     raise
                 raise TrainError(str(p), f"not a {FORMAT} model: {e}") from None
         return cls(weights, norm["x_mean"], norm["x_std"], norm["y_mean"], norm["y_std"], feats,
-                   fingerprint, dataset, summary)
+                   fingerprint, dataset, summary, action_range)

@@ -344,8 +344,10 @@ class RecycleResult:
 # demonstration. A demonstration is not a fault test (yor faults and the fault matrices test the
 # shipped values); the shipped file is never changed.
 RELAXED_TIMING: Final[tuple[tuple[str, str, str], ...]] = (
-    # Not timing: the grip force for this box. With the shipped 600 mA the pinched wall creeps
-    # out of the jaws over a 20 s carry (MuJoCo's soft contacts; a box fell in 3 of 7 episodes).
+    # Not timing: the grip force for this box. With the shipped 600 mA the pinched wall crept
+    # out of the jaws over a 20 s carry (a box fell in 3 of 7 episodes) while the simulated world
+    # had MuJoCo's default pyramidal friction cones; with the elliptic cones since 2026-12-21 it
+    # holds at 450 mA (tests/sim/test_grip_demo.py). Kept for the datasets recorded with it.
     ("arms", "grip_current_ma", "1000.0"),
     ("lift", "link_timeout_ms", "300"),  # the firmware's ceiling
     ("lift", "telemetry_timeout_s", "0.5"),

@@ -197,7 +197,8 @@ def test_an_observation_that_does_not_match_the_model_is_refused_naming_the_fiel
 
 def test_a_model_trained_without_the_environment_refuses_one(dataset: Path) -> None:
     policy, _ = train(dataset, TrainOptions(hidden=(8,), epochs=1, environment=False))
-    assert policy.context == 1 and policy.environment_names == () and policy.features.n_in == 19
+    # the newest state, each EE orientation as two columns of its matrix: 19 - 6 + 12
+    assert policy.context == 1 and policy.environment_names == () and policy.features.n_in == 25
     assert policy(_obs()).shape == (10, 19)
     with pytest.raises(MessageError) as e:
         policy(_obs(environment=np.ones(5)))
@@ -341,7 +342,8 @@ def test_a_noisy_batch_teaches_the_way_back_to_the_demonstrated_action() -> None
     fut = ac[np.minimum(len(ac) - 1, k[:, None] + np.arange(10)[None, :])]
     envs = np.repeat(env[None], len(k), axis=0)
     x, y = noisy_batch(feats, ctx, envs, fut, 0.3, np.random.default_rng(1))
-    moved = x[:, :19]
+    moved = perturb(ctx, 0.3, np.random.default_rng(1))[:, -1]  # the same draw
+    np.testing.assert_allclose(x[:, :3], moved[:, :3], atol=1e-12)
     assert np.abs(moved[:, :14] - st[k][:, :14]).max() > 1e-3
     a = feats.actions(moved, y)  # back to actions from the moved state: the demonstrated ones
     np.testing.assert_allclose(a[..., :16], fut[..., :16], atol=1e-9)
@@ -349,7 +351,7 @@ def test_a_noisy_batch_teaches_the_way_back_to_the_demonstrated_action() -> None
     y3 = y.reshape(len(k), 10, 19)
     np.testing.assert_allclose(y3[..., 0:3], fut[..., 0:3] - moved[:, None, 0:3], atol=1e-12)
     np.testing.assert_allclose(y3[..., 6], fut[..., 6], atol=1e-12)  # a gripper: absolute
-    np.testing.assert_allclose(x[:, 19:21], envs[:, 0:2], atol=1e-12)  # box x, y: as given
+    np.testing.assert_allclose(x[:, 25:27], envs[:, 0:2], atol=1e-12)  # box x, y: as given
 
 
 def test_a_model_uses_the_newest_states_of_a_longer_observation(dataset: Path) -> None:
@@ -364,3 +366,54 @@ def test_a_model_uses_the_newest_states_of_a_longer_observation(dataset: Path) -
         with pytest.raises(MessageError) as e:
             policy.predict(bad, env)
         assert e.value.field == "state" and f"1 to {p.MAX_CONTEXT} states" in e.value.limit
+
+
+def test_an_orientation_near_pi_is_one_input_and_one_target_whichever_sign_it_has() -> None:
+    """An EE pointing down has a rotation vector near pi, and the same orientation is written
+    v or v - 2 pi v/|v| (the recorder's conversion flips between them): the inputs and the
+    displacement targets must not jump with it (they did: a 2 pi jump in the targets, and the
+    recycling policy's EE targets went out of reach)."""
+    rng = np.random.default_rng(3)
+    feats = Features(3, 10, (), "mixed")
+    s = expert.home()
+    v = np.array([2.185, 2.257, 0.01])  # |v| = 3.14: the recycling grasp's EE orientation
+    flipped = v - 2 * np.pi * v / np.linalg.norm(v)
+    states = np.repeat(s[None], 2, axis=0)
+    states[0, 3:6], states[1, 3:6] = v, flipped
+    states[:, 10:13] = -v  # the other arm likewise
+    ctx = np.repeat(states[:, None, :], 3, axis=1)
+    x = feats.inputs(ctx, None)
+    np.testing.assert_allclose(x[0], x[1], atol=1e-9)
+    fut = np.repeat(states[:1, None, :], 10, axis=1).repeat(2, axis=0)
+    fut[..., 3:6] += rng.normal(0, 0.05, fut[..., 3:6].shape)[:1]
+    y = feats.targets(states, fut)
+    np.testing.assert_allclose(y[0], y[1], atol=1e-9)
+    assert np.abs(y.reshape(2, 10, 19)[..., 3:6]).max() < 0.3  # a small turn, not ~2 pi
+    back = feats.actions(states, y)  # and back to the commanded orientation, either way
+    from yor_client.train import rotation_between
+    assert np.abs(rotation_between(back[..., 3:6], fut[..., 3:6])).max() < 1e-9
+
+
+def test_the_chunk_stays_in_the_demonstrated_range_and_the_range_round_trips(
+        trained: tuple[BCPolicy, Any], tmp_path: Path) -> None:
+    """A regressor's gripper a little past the demonstrated closed command would be refused by
+    the supervisor (outside the jaw's travel): the positions, grippers, base position and lift
+    of a chunk are clipped to the training actions' range, which the model file keeps."""
+    policy = trained[0]
+    assert policy.action_range is not None
+    lo, hi = policy.action_range
+    assert lo[6] == pytest.approx(expert.CLOSED) and hi[6] == pytest.approx(expert.OPEN)
+    rng = np.random.default_rng(8)
+    for env in _fresh(5):
+        st, _ = expert.episode(env)
+        for k in rng.integers(0, len(st), 10):
+            ctx = st[max(0, k - 2):k + 1]
+            ctx = np.concatenate([np.repeat(ctx[:1], 3 - len(ctx), axis=0), ctx])
+            a = policy.predict(ctx + rng.normal(0, 0.05, ctx.shape) * (np.arange(19) != 16)
+                               * (np.arange(19) != 17), env)
+            for i in (0, 1, 2, 6, 13, 14, 15, 18):
+                assert lo[i] - 1e-12 <= a[:, i].min() and a[:, i].max() <= hi[i] + 1e-12
+    back = BCPolicy.load(policy.save(tmp_path / "m.npz"))
+    assert back.action_range is not None
+    np.testing.assert_array_equal(back.action_range[0], lo)
+    np.testing.assert_array_equal(back.action_range[1], hi)
