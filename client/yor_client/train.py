@@ -767,7 +767,8 @@ def _train(dataset: str | Path | Demonstrations, options: TrainOptions,
             break
     val_loss, best_epoch, train_loss, kept = best
     policy = BCPolicy(kept, x_mean, x_std, y_mean, y_std, feats, demo.fingerprint,
-                      str(demo.root), action_range=(f_tr.min(axis=(0, 1)), f_tr.max(axis=(0, 1))))
+                      str(demo.root), action_range=_inward(f_tr.min(axis=(0, 1)),
+                                                           f_tr.max(axis=(0, 1))))
     pred = feats.actions(s_va, policy._raw(x_va))
     result = TrainResult(
         episodes=n_ep, frames=demo.frames, train_episodes=len(train_eps),
@@ -782,6 +783,15 @@ def _train(dataset: str | Path | Demonstrations, options: TrainOptions,
 
 
 # -- the trained policy ------------------------------------------------------------------------
+
+
+def _inward(lo: F64, hi: F64) -> tuple[F64, F64]:
+    """The actions' range moved inward by 1e-6 (relative, at least 1e-6 absolute): a dataset
+    stores float32, and the float32 of a limit lies just beyond it (a closed gripper's -0.1 rad
+    is -0.1000000015, which the supervisor refuses as outside the jaw's travel)."""
+    pad = 1e-6 * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    pad = np.minimum(pad, 0.5 * (hi - lo))
+    return lo + pad, hi - pad
 
 
 def _text(z: Any, key: str) -> str:

@@ -402,7 +402,10 @@ def test_the_chunk_stays_in_the_demonstrated_range_and_the_range_round_trips(
     policy = trained[0]
     assert policy.action_range is not None
     lo, hi = policy.action_range
-    assert lo[6] == pytest.approx(expert.CLOSED) and hi[6] == pytest.approx(expert.OPEN)
+    assert lo[6] == pytest.approx(expert.CLOSED, abs=1e-5)
+    assert hi[6] == pytest.approx(expert.OPEN, abs=1e-5)
+    # inside the demonstrated range even where the dataset's float32 lies beyond the float64
+    assert lo[6] > expert.CLOSED and hi[6] < expert.OPEN
     rng = np.random.default_rng(8)
     for env in _fresh(5):
         st, _ = expert.episode(env)
