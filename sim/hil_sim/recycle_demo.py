@@ -432,7 +432,9 @@ class RecycleEpisode(RemoteDemo):
                     np.asarray(st0.arms[s].ee_quat, dtype=np.float64)) for s in ("left", "right")}
         expert = RecycleExpert(grasp, env, float(st0.lift.height_m), hold)
         world = odom_pose(st0) or SE2()
-        ex = Executor(c, world, grip_current_ma=self.cfg.arms.grip_current_ma)
+        ex = Executor(c, world, grip_current_ma=self.cfg.arms.grip_current_ma,
+                      gripper_travel_rad=(self.cfg.arms.gripper_closed_rad,
+                                          self.cfg.arms.gripper_open_rad))
         rec = Recorder(fps=FPS, extra={ENVIRONMENT_KEY: len(ENVIRONMENT_NAMES)})
         period = 1.0 / FPS
         t0 = time.monotonic()
@@ -765,6 +767,8 @@ def _trial(i: int, scene_seed: int, url: str, say: Callable[[str], None], keep: 
             try:
                 operator.__enter__()
                 runner = runner_cls(c, pc, task=TASK, grip_current_ma=ep.cfg.arms.grip_current_ma,
+                                    gripper_travel_rad=(ep.cfg.arms.gripper_closed_rad,
+                                                        ep.cfg.arms.gripper_open_rad),
                                     environment=lambda: env,
                                     environment_names=list(ENVIRONMENT_NAMES),
                                     on_event=lambda _obj, text: say(f"trial {i}: {text}"))

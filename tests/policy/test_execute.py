@@ -98,3 +98,33 @@ def test_malformed_actions_are_refused_before_anything_is_sent(robot: LiftRobot)
         assert all(k != "move" for k, _ in lift_log(kept))
         with pytest.raises(RecordError, match="arm_left not in the lease"):
             Executor(c, SE2(), grip_current_ma=300.0, parts=["arm_left"])
+
+
+def test_a_gripper_limit_read_back_as_float32_is_put_onto_the_limit() -> None:
+    """A dataset stores float32: a closed gripper's -0.1 rad reads -0.1000000015, which the
+    supervisor refuses as outside the jaw's travel -- replay and the policy path never closed
+    the jaws. Only float32 rounding is put back; anything further out still goes to the
+    supervisor, which refuses it naming the travel."""
+    from yor_host.config import load_config
+    from yor_host.record.execute import onto_limits
+
+    arms = load_config().arms
+    lo, hi = arms.gripper_closed_rad, arms.gripper_open_rad
+    f32 = float(np.float32(lo))
+    assert f32 < lo  # the float32 of the shipped closed limit lies beyond it
+    assert onto_limits(f32, lo, hi) == lo
+    assert onto_limits(hi + 1e-7, lo, hi) == hi
+    assert onto_limits(lo - 1e-3, lo, hi) == lo - 1e-3  # a real overshoot: left to refuse
+    assert onto_limits(hi + 1e-3, lo, hi) == hi + 1e-3
+    assert onto_limits(0.2, lo, hi) == 0.2
+
+    class Lease:  # Executor's only use of its client before execute(): the lease's parts
+        subsystems = ("gripper_left", "gripper_right")
+
+    a = np.zeros(19)
+    a[17] = 1.0
+    a[6] = a[13] = f32
+    ex = Executor(Lease(), SE2(), grip_current_ma=300.0, gripper_travel_rad=(lo, hi))
+    assert ex.commands(a).gripper_rad == {"left": lo, "right": lo}
+    plain = Executor(Lease(), SE2(), grip_current_ma=300.0)
+    assert plain.commands(a).gripper_rad["left"] == f32

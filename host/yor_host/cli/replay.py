@@ -108,7 +108,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
             raise CliError("the robot has no part a 19-D action commands")
         world = odom_pose(s) or SE2()
         client.acquire(args.source, parts)
-        ex = Executor(client, world, grip_current_ma=cfg.arms.grip_current_ma)
+        ex = Executor(client, world, grip_current_ma=cfg.arms.grip_current_ma,
+                      gripper_travel_rad=(cfg.arms.gripper_closed_rad, cfg.arms.gripper_open_rad))
         try:
             for a in actions:
                 ex.commands(a)  # every action readable before anything moves

@@ -8,7 +8,9 @@ through the lease and the supervisor like any source:
 - ``arm_pose`` per arm whose ``arm_<side>`` the lease holds (position and quaternion in the
   top-of-lift frame);
 - ``gripper`` per side whose ``gripper_<side>`` it holds (the position; the effort is
-  ``grip_current_ma``, the configured ``arms.grip_current_ma`` by default in the commands);
+  ``grip_current_ma``, the configured ``arms.grip_current_ma`` by default in the commands;
+  with ``gripper_travel_rad`` a position within float32 rounding past the jaw's travel is put
+  onto it: :func:`onto_limits`);
 - the base by the position controller, ``base_move_to(..., frame="odom")`` (the paper's
   absolute position controller, tracked on the wheel odometry), when the lease holds ``nav``.
   **A move still running** is replaced: the runtime's ``move_to`` takes the newest target
@@ -31,6 +33,7 @@ A malformed action (shape, non-finite values, a (sin, cos) of yaw without a dire
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -43,8 +46,25 @@ from yor_host.kinematics.se2 import SE2
 from yor_host.record import RecordError
 from yor_host.record.action import ACTION_DIM, ARMS, Commands, to_commands
 
-__all__ = ["BASE_RESEND_M", "BASE_RESEND_RAD", "Executor", "Refusal", "StepResult",
-           "check_chunk", "present_parts"]
+__all__ = ["BASE_RESEND_M", "BASE_RESEND_RAD", "FLOAT32_SLACK", "Executor", "Refusal",
+           "StepResult", "check_chunk", "onto_limits", "present_parts"]
+
+#: A value this far past a limit (relative, at least absolute) is that limit stored as float32.
+FLOAT32_SLACK: Final[float] = 1e-6
+
+
+def onto_limits(value: float, lo: float, hi: float) -> float:
+    """``value`` with a float32 rounding past ``lo`` or ``hi`` put back onto it (a dataset
+    stores float32: a closed gripper's -0.1 rad reads -0.1000000015, which the supervisor
+    refuses as outside the jaw's travel); anything further out is left for the supervisor to
+    refuse."""
+    lo, hi = min(lo, hi), max(lo, hi)
+    if lo - FLOAT32_SLACK * max(1.0, abs(lo)) <= value < lo:
+        return lo
+    if hi < value <= hi + FLOAT32_SLACK * max(1.0, abs(hi)):
+        return hi
+    return value
+
 
 #: A base goal within this of the last one sent is not sent again.
 BASE_RESEND_M: Final[float] = 0.001
@@ -101,10 +121,14 @@ class Executor:
     (default: all the lease holds); ``grip_current_ma``: the grippers' effort."""
 
     def __init__(self, client: Any, world: SE2, *, grip_current_ma: float,
-                 parts: Sequence[str] | None = None) -> None:
+                 parts: Sequence[str] | None = None,
+                 gripper_travel_rad: tuple[float, float] | None = None) -> None:
         self.client = client
         self.world = world
         self.grip_current_ma = float(grip_current_ma)
+        #: (``arms.gripper_closed_rad``, ``arms.gripper_open_rad``): a gripper target within
+        #: float32 rounding past them is put onto them (:func:`onto_limits`)
+        self.gripper_travel_rad = gripper_travel_rad
         held = tuple(client.subsystems)
         self.parts = tuple(held if parts is None else parts)
         extra = [p for p in self.parts if p not in held]
@@ -117,7 +141,12 @@ class Executor:
 
     def commands(self, action: npt.ArrayLike) -> Commands:
         """The commands of one action (RecordError when malformed)."""
-        return to_commands(action, self.world)
+        cmd = to_commands(action, self.world)
+        if self.gripper_travel_rad is not None:
+            lo, hi = self.gripper_travel_rad
+            cmd = dataclasses.replace(cmd, gripper_rad={
+                s: onto_limits(g, lo, hi) for s, g in cmd.gripper_rad.items()})
+        return cmd
 
     def execute(self, action: npt.ArrayLike) -> StepResult:
         """Send one action's commands; refusals reported, never raised."""

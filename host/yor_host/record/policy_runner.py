@@ -82,7 +82,8 @@ class PolicyRunner:
     def __init__(self, client: Any, policy_client: Any, *, source: str = "policy",
                  task: str = "", chunk: int = 10, context: int = 3, rate_hz: float = 30.0,
                  server_timeout_s: float = 0.25, allow_missing: bool = False,
-                 grip_current_ma: float, state_timeout_s: float = 2.0,
+                 grip_current_ma: float, gripper_travel_rad: tuple[float, float] | None = None,
+                 state_timeout_s: float = 2.0,
                  environment: EnvironmentFn | None = None,
                  environment_names: Sequence[str] = (),
                  on_event: EventFn | None = None) -> None:
@@ -96,6 +97,7 @@ class PolicyRunner:
         self.server_timeout_s = server_timeout_s
         self.missing = "placeholder" if allow_missing else "error"
         self.grip_current_ma = grip_current_ma
+        self.gripper_travel_rad = gripper_travel_rad
         self.state_timeout_s = state_timeout_s
         self.environment = environment
         self.environment_names = list(environment_names)
@@ -131,7 +133,8 @@ class PolicyRunner:
         self.parts, self.absent = parts, absent
         self.client.acquire(self.source, parts)
         self._world = world
-        self._executor = Executor(self.client, world, grip_current_ma=self.grip_current_ma)
+        self._executor = Executor(self.client, world, grip_current_ma=self.grip_current_ma,
+                                  gripper_travel_rad=self.gripper_travel_rad)
 
     def run(self, duration_s: float | None = None,
             stop: Callable[[], bool] | None = None) -> dict[str, Any]:
