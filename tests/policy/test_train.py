@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from yor_client import policy as p
 from yor_client.errors import MessageError
 from yor_client.train import (
@@ -420,3 +422,22 @@ def test_the_chunk_stays_in_the_demonstrated_range_and_the_range_round_trips(
     assert back.action_range is not None
     np.testing.assert_array_equal(back.action_range[0], lo)
     np.testing.assert_array_equal(back.action_range[1], hi)
+
+
+_rotvecs = st.tuples(*[st.floats(-1.0, 1.0)] * 3, st.floats(0.0, np.pi)).map(
+    lambda t: np.array(t[:3]) / max(float(np.linalg.norm(t[:3])), 1e-9) * t[3])
+
+
+@given(frm=_rotvecs, to=_rotvecs)
+def test_the_turn_between_two_orientations_composes_back_to_the_second(frm: np.ndarray,
+                                                                      to: np.ndarray) -> None:
+    from yor_client.train import _rot6, rotate_by, rotation_between
+
+    turn = rotation_between(frm, to)
+    assert np.linalg.norm(turn) <= np.pi + 1e-9  # the short way round
+    np.testing.assert_allclose(_rot6(rotate_by(frm, turn)), _rot6(to), atol=1e-9)
+    # the same orientation written with the other sign near pi is no turn at all
+    n = float(np.linalg.norm(to))
+    if n > 1e-6:
+        other = to - 2 * np.pi * to / n
+        assert np.linalg.norm(rotation_between(to, other)) < 1e-6
