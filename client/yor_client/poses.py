@@ -3,7 +3,12 @@ robot's convention (MuJoCo's) -- for the client and the robot alike: one definit
 
 - :func:`pq_to_pose` / :func:`pose_to_pq`: (position, quaternion) <-> 4x4, the quaternion
   normalised on the way in and returned with w >= 0;
-- :func:`quat_matrix`: the rotation of a (w, x, y, z) quaternion.
+- :func:`quat_matrix`: the rotation of a (w, x, y, z) quaternion;
+- batches of rotations (arrays of shape (..., 3) or (..., 4), numpy only): rotation vectors
+  and quaternions (:func:`rotvec_quat`, :func:`quat_rotvec`, :func:`quat_mul`,
+  :func:`quat_conj`), two columns of the matrix (:func:`rot6`), and the turn between two
+  orientations (:func:`rotation_between`, :func:`rotate_by`) -- what ``yor_client.train``
+  learns orientations with.
 """
 
 from __future__ import annotations
@@ -13,7 +18,8 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["pose_to_pq", "pq_to_pose", "quat_matrix"]
+__all__ = ["pose_to_pq", "pq_to_pose", "quat_conj", "quat_matrix", "quat_mul", "quat_rotvec",
+           "rot6", "rotate_by", "rotation_between", "rotvec_quat"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -66,3 +72,57 @@ def pose_to_pq(t: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
     if q[0] < 0.0:
         q = -q
     return m[:3, 3].copy(), q
+
+
+# -- batches of rotations ----------------------------------------------------------------------
+
+
+def rotvec_quat(v: FloatArray) -> FloatArray:
+    """(..., 4) unit quaternions (w, x, y, z) of (..., 3) rotation vectors."""
+    th = np.linalg.norm(v, axis=-1, keepdims=True)
+    k = np.where(th > 1e-9, np.sin(0.5 * th) / np.maximum(th, 1e-300), 0.5 - th * th / 48.0)
+    return np.concatenate([np.cos(0.5 * th), v * k], axis=-1)
+
+
+def quat_rotvec(q: FloatArray) -> FloatArray:
+    """(..., 3) rotation vectors (angle at most pi) of (..., 4) unit quaternions."""
+    q = np.where(q[..., :1] < 0.0, -q, q)
+    n = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+    th = 2.0 * np.arctan2(n, q[..., :1])
+    k = np.where(n > 1e-9, th / np.maximum(n, 1e-300), 2.0)
+    return np.asarray(q[..., 1:] * k, dtype=np.float64)
+
+
+def quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
+    """The Hamilton products a b of (..., 4) quaternions (b applied first)."""
+    aw, ax, ay, az = (a[..., i] for i in range(4))
+    bw, bx, by, bz = (b[..., i] for i in range(4))
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw],
+                    axis=-1)
+
+
+def quat_conj(q: FloatArray) -> FloatArray:
+    """The conjugates (the inverse rotations) of (..., 4) unit quaternions."""
+    return np.asarray(q * np.array([1.0, -1.0, -1.0, -1.0]), dtype=np.float64)
+
+
+def rot6(v: FloatArray) -> FloatArray:
+    """(..., 6): the first two columns of the rotation matrices of (..., 3) rotation vectors
+    (continuous, unlike a rotation vector near pi, whose sign flips: the EE pointing down)."""
+    w, x, y, z = (rotvec_quat(v)[..., i] for i in range(4))
+    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
+                     2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], axis=-1)
+
+
+def rotation_between(frm: FloatArray, to: FloatArray) -> FloatArray:
+    """The rotation vector of ``frm``^-1 ``to`` (both (..., 3) rotation vectors): the turn from
+    one orientation to the other in the first's frame, short even where the two vectors are
+    near pi with opposite signs (the same orientation)."""
+    return quat_rotvec(quat_mul(quat_conj(rotvec_quat(frm)), rotvec_quat(to)))
+
+
+def rotate_by(frm: FloatArray, turn: FloatArray) -> FloatArray:
+    """The rotation vector of ``frm`` turned by ``turn`` in its own frame
+    (:func:`rotation_between`'s inverse)."""
+    return quat_rotvec(quat_mul(rotvec_quat(frm), rotvec_quat(turn)))

@@ -84,6 +84,7 @@ import numpy.typing as npt
 
 from yor_client.errors import ClientError, MessageError
 from yor_client.policy import ACTION_DIM, MAX_CHUNK, MAX_CONTEXT, STATE_NAMES, Observation
+from yor_client.poses import rot6, rotate_by, rotation_between
 
 __all__ = ["ACTION_KEY", "ENVIRONMENT_KEY", "FORMAT", "NOISE_SCALE_M", "NOISE_SCALE_YAW_RAD",
            "STATE_KEY", "BCPolicy", "Demonstrations", "Features", "TrainError", "TrainOptions",
@@ -289,55 +290,6 @@ _CLIPPED: Final[tuple[int, ...]] = (0, 1, 2, 6, 7, 8, 9, 13, 14, 15, 18)
 _ROTS: Final[tuple[int, int]] = (3, 10)
 
 
-def _quat(v: F64) -> F64:
-    """(..., 4) unit quaternions (w, x, y, z) of (..., 3) rotation vectors."""
-    th = np.linalg.norm(v, axis=-1, keepdims=True)
-    k = np.where(th > 1e-9, np.sin(0.5 * th) / np.maximum(th, 1e-300), 0.5 - th * th / 48.0)
-    return np.concatenate([np.cos(0.5 * th), v * k], axis=-1)
-
-
-def _rotvec(q: F64) -> F64:
-    """(..., 3) rotation vectors (angle at most pi) of (..., 4) unit quaternions."""
-    q = np.where(q[..., :1] < 0.0, -q, q)
-    n = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
-    th = 2.0 * np.arctan2(n, q[..., :1])
-    k = np.where(n > 1e-9, th / np.maximum(n, 1e-300), 2.0)
-    return np.asarray(q[..., 1:] * k, dtype=np.float64)
-
-
-def _qmul(a: F64, b: F64) -> F64:
-    aw, ax, ay, az = (a[..., i] for i in range(4))
-    bw, bx, by, bz = (b[..., i] for i in range(4))
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw],
-                    axis=-1)
-
-
-def _qinv(q: F64) -> F64:
-    return np.asarray(q * np.array([1.0, -1.0, -1.0, -1.0]), dtype=np.float64)
-
-
-def _rot6(v: F64) -> F64:
-    """(..., 6): the first two columns of the rotation matrices of (..., 3) rotation vectors
-    (continuous, unlike a rotation vector near pi, whose sign flips: the EE pointing down)."""
-    w, x, y, z = (_quat(v)[..., i] for i in range(4))
-    return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y),
-                     2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], axis=-1)
-
-
-def rotation_between(frm: F64, to: F64) -> F64:
-    """The rotation vector of ``frm``^-1 ``to`` (both (..., 3) rotation vectors): the turn from
-    one orientation to the other in the first's frame, short even where the two vectors are
-    near pi with opposite signs (the same orientation)."""
-    return _rotvec(_qmul(_qinv(_quat(frm)), _quat(to)))
-
-
-def rotate_by(frm: F64, turn: F64) -> F64:
-    """The rotation vector of ``frm`` turned by ``turn`` in its own frame
-    (:func:`rotation_between`'s inverse)."""
-    return _rotvec(_qmul(_quat(frm), _quat(turn)))
-
-
 class Features:
     """The input and output representations (the module docstring): :meth:`inputs` of (N, C,
     19) contexts and (N, E) environments, :meth:`targets` of the newest states and (N, K, 19)
@@ -398,7 +350,7 @@ class Features:
         parts = []
         a = 0
         for r in _ROTS:
-            parts += [s[:, a:r], _rot6(s[:, r:r + 3])]
+            parts += [s[:, a:r], rot6(s[:, r:r + 3])]
             a = r + 3
         parts.append(s[:, a:])
         for j in range(1, self.context):

@@ -392,7 +392,7 @@ def test_an_orientation_near_pi_is_one_input_and_one_target_whichever_sign_it_ha
     np.testing.assert_allclose(y[0], y[1], atol=1e-9)
     assert np.abs(y.reshape(2, 10, 19)[..., 3:6]).max() < 0.3  # a small turn, not ~2 pi
     back = feats.actions(states, y)  # and back to the commanded orientation, either way
-    from yor_client.train import rotation_between
+    from yor_client.poses import rotation_between
     assert np.abs(rotation_between(back[..., 3:6], fut[..., 3:6])).max() < 1e-9
 
 
@@ -431,7 +431,8 @@ _rotvecs = st.tuples(*[st.floats(-1.0, 1.0)] * 3, st.floats(0.0, np.pi)).map(
 @given(frm=_rotvecs, to=_rotvecs)
 def test_the_turn_between_two_orientations_composes_back_to_the_second(frm: np.ndarray,
                                                                       to: np.ndarray) -> None:
-    from yor_client.train import _rot6, rotate_by, rotation_between
+    from yor_client.poses import rot6 as _rot6
+    from yor_client.poses import rotate_by, rotation_between
 
     turn = rotation_between(frm, to)
     assert np.linalg.norm(turn) <= np.pi + 1e-9  # the short way round
