@@ -56,7 +56,7 @@ import numpy as np
 import numpy.typing as npt
 
 from hil_sim import recycle_scene as rs
-from hil_sim.remote_demo import GRASP_HEIGHT_M, SUPERVISED, RemoteDemo
+from hil_sim.remote_demo import LIFT_GRASP_M, SUPERVISED, RemoteDemo
 from hil_sim.remote_procs import RemoteDemoError, acquire, quat_down, world_t_lift_top
 from yor_host.kinematics.se2 import SE2
 
@@ -76,10 +76,6 @@ GRASP_DEPTH_M: Final[float] = 0.02  # EE site below the wall's top edge (as the 
 # The pre-grasp: the EE site 45 mm above the wall's top edge (the jaws' tips reach ~15 mm past the
 # site: 15 mm, as before, swept them along the wall's top and pushed the box 1-2 cm)
 PREGRASP_M: Final[float] = 0.045 + GRASP_DEPTH_M
-#: The lift's height for the grasp: 3 cm above the remote demo's, as the pinch went 3 cm up the
-#: wall (GRASP_DEPTH_M 0.05 -> 0.02): every EE target keeps its height relative to the shoulder,
-#: within the PiPER's reach with the EE pointing down (~6 cm above the old grasp).
-LIFT_GRASP_M: Final[float] = GRASP_HEIGHT_M + 0.03
 APPROACH_M: Final[tuple[float, float]] = (0.04, PREGRASP_M - 0.005)  # outward, above the grasp
 
 RAISE_M: Final[float] = 0.04

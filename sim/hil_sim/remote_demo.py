@@ -97,6 +97,12 @@ SUPERVISED: Final[tuple[str, ...]] = ("lift", "base", "arm_left", "arm_right", "
 DRIVE_M: Final[float] = 1.0  # the base's straight drive
 DRIVE_SPEED_MPS: Final[float] = 0.25
 GRASP_HEIGHT_M: Final[float] = 1.00  # lift shoulder height of the grasp (hil_sim.grip_demo)
+#: The lift's height for a grasp 2 cm down the walls (the recycling expert, the teleoperated
+#: task): 3 cm above GRASP_HEIGHT_M, so every EE target stays within the PiPER's reach with the EE
+#: pointing down, and the teleop home pose's open jaws (0.10 m below the lift top) clear the
+#: walls' top edges (at 1.00 m they came down on them and, with the world's elliptic friction,
+#: stuck there or dragged the box along).
+LIFT_GRASP_M: Final[float] = GRASP_HEIGHT_M + 0.03
 PROCESS_LIFT_M: Final[float] = 0.80  # the lift's height before the kills (yor faults --processes)
 # A goal with pillar_a (-1.10, 0.95, r 0.15) on the straight line from the drive's end (the start
 # 1 m back): the planner must go around it (hil_sim.nav_world).
@@ -293,11 +299,12 @@ class RemoteDemo:
         self.procs.check("sim", "supervise")
 
     def _wait(self, c: Any, pred: Callable[[Any], bool], timeout_s: float, what: str,
-              need: Sequence[str] = (), resend: Callable[[], None] | None = None) -> Any:
+              need: Sequence[str] = (), resend: Callable[[], None] | None = None,
+              describe: Callable[[Any], str] | None = None) -> Any:
         """The first state for which ``pred`` holds. ``need``: subsystems that must stay
         enabled meanwhile; one that dropped out (a device lost and back, a fault its dropout
         latched, on a loaded machine) is reset and enabled again and ``resend`` repeats the
-        step's commands."""
+        step's commands. ``describe``: what the last state was, said in the timeout's error."""
         end = time.monotonic() + timeout_s
         while True:
             self._check()
@@ -315,8 +322,10 @@ class RemoteDemo:
                 return c.wait_for(pred, min(1.0, max(0.05, end - time.monotonic())), what)
             except Exception:
                 if time.monotonic() > end:
+                    last = c.latest
+                    seen = f" ({describe(last)})" if describe is not None and last else ""
                     raise RemoteDemoError(f"timed out after {timeout_s:g} s waiting for "
-                                          f"{what}") from None
+                                          f"{what}{seen}") from None
 
     def _send(self, c: Any, method: str, *args: Any) -> Any:
         """``c.method(*args)``, again (for up to ``SEND_RETRY_S``) after re-acquiring a lease that

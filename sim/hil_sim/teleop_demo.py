@@ -8,16 +8,20 @@ which ``yor teleop quest --host 127.0.0.1 --port P`` subscribes to. The operator
 controllers and presses their buttons; everything reaches the robot through the Quest mapping,
 the teleop session's lease and the supervisor.
 
-The task (the lift put at the grasp height first, as a tool would: ``lift_height`` by the
-``cli`` source, then its lease released):
+The task (the lift put ``HOME_ABOVE_GRASP_M`` above the grasp's height first, as a tool would:
+``lift_height`` by the ``cli`` source, then its lease released):
 
-1. Y and B: both arms to their teleop home; X and A: both clutches engaged;
+1. Y and B: both arms to their teleop home; both hand triggers (lift mode), the right one held
+   until the lift is at the grasp's height (``LIFT_GRASP_M``), both again (base mode); X and A:
+   both clutches engaged;
 2. latency: ``LATENCY_EVENTS`` small steps of the left controller (5 mm, alternately up and
    down), each from rest; the time from the headset's publish to the first MIT frame on the left
    arm's bus with a changed position, velocity or torque field (:data:`MitRef`; a second
    socketcand client on that bus, in this process) is ``teleop_latency_ms`` (p50, p99, max);
-3. both controllers moved (at 5 cm/s) so the EEs reach the box's pre-grasp poses, then the
-   grasp; both index triggers: the jaws close on the box; both EEs raised 5 cm;
+3. both controllers moved (at 5 cm/s) so the EEs rise straight up to the pre-grasp's height
+   (the open jaws beside the box's walls clear their top edges before they go over them), then
+   over to the box's pre-grasp poses, then down to the grasp; both index triggers: the jaws
+   close on the box; both EEs raised 5 cm;
 4. the right thumbstick back: the base carries the box 1 m away from the table (closed on the
    ground truth's base pose; forward, the simulated world's base would run into the table the
    box came from); both hand triggers: lift mode; the right hand trigger: the lift lowers it.
@@ -54,7 +58,7 @@ from yor_client.teleop.quest import TOPIC, H, QuestFrame, QuestHand, format_ques
 
 from hil_sim import grip_demo as gd
 from hil_sim.hold_demo import ARM_FEEDBACK_TIMEOUT_S, arm_timeout_template
-from hil_sim.remote_demo import GRASP_HEIGHT_M, RemoteDemo, _cleanup, _sigterm_raises
+from hil_sim.remote_demo import LIFT_GRASP_M, RemoteDemo, _cleanup, _sigterm_raises
 from hil_sim.remote_procs import RemoteDemoError, world_t_lift_top
 
 __all__ = ["MitWatch", "ScriptedHeadset", "TeleopResult", "controller_offset", "operator_hand",
@@ -67,6 +71,12 @@ MOVE_SPEED_MPS: Final[float] = 0.05  # the operator's hands
 CARRY_M: Final[float] = 1.0
 CARRY_TOLERANCE_M: Final[float] = 0.05
 LOWER_S: Final[float] = 1.5  # the lift down at 35 mm/s: ~5 cm
+# The arms go home with the lift this far above the grasp's height, then the operator lowers it:
+# at the grasp's height the home pose's wrist camera is 26 mm from the box's side wall, and the
+# home move's overshoot (~4 deg in J2/J3 at its end, measured) knocked it into the wall (the box
+# pushed 6 cm); 5 cm higher it clears by 70 mm, the overshoot by 46 mm.
+HOME_ABOVE_GRASP_M: Final[float] = 0.05
+LIFT_LEAD_M: Final[float] = 0.002  # the trigger released this far above the wanted height
 # The box against the two EEs' midpoint, from the grip to the end: held from above by the jaws'
 # friction, it sways in the grip while the base accelerates to 0.25 m/s and stops (20.8 mm
 # measured in a run that carried it 1.0 m); a box that drops falls to the floor, tens of cm.
@@ -347,7 +357,15 @@ class TeleopDemo(RemoteDemo):
                                                              - targets[s])) < tol_m
                        for s in SIDES)
 
-        self._wait(c, at, 30.0, f"both EEs at {what}", need=NEED)
+        def far(st: Any) -> str:
+            def one(s: str) -> str:
+                if s not in st.arms:
+                    return f"{s} arm not reported"
+                d = float(np.linalg.norm(np.asarray(st.arms[s].ee_pos) - targets[s]))
+                return f"{s} EE {1000.0 * d:.1f} mm away"
+            return ", ".join(one(s) for s in SIDES)
+
+        self._wait(c, at, 30.0, f"both EEs at {what}", need=NEED, describe=far)
         time.sleep(SETTLE_S)
         assert self.truth is not None
         tr = self.truth.next()
@@ -372,7 +390,7 @@ class TeleopDemo(RemoteDemo):
             with RobotClient("127.0.0.1", ports=self.ports, timeout_s=2.0) as c:
                 self.enable_all(c)
                 self.keeper = acquire(c, ["lift"], 5.0)
-                self.lift_target_m = GRASP_HEIGHT_M
+                self.lift_target_m = LIFT_GRASP_M + HOME_ABOVE_GRASP_M
                 self.step_lift(c)
                 self.keeper.stop()
                 self.keeper = None
@@ -385,11 +403,11 @@ class TeleopDemo(RemoteDemo):
                 urls = read_sim_endpoints(self.endpoints_file)
                 with mit_tap(urls.arm_buses["left"]) as watch:
                     self._task(c, watch)
-            self._stop_teleop()
             r.ok = not r.errors
         except Exception as e:  # reported; the processes are stopped below
             r.errors.append(f"{type(e).__name__}: {e}")
         finally:
+            self._stop_teleop()  # its report (refusals, rates) also when the task failed
             if self.headset is not None:
                 r.headset_frames = self.headset.sent
                 self.headset.close()
@@ -436,6 +454,7 @@ class TeleopDemo(RemoteDemo):
                 if attempt == HOME_PRESSES:
                     raise
         time.sleep(SETTLE_S)
+        self._lift_down_to(c, LIFT_GRASP_M)
         st = c.latest
         self.ee0 = {s: (np.asarray(st.arms[s].ee_pos), np.asarray(st.arms[s].ee_quat))
                     for s in SIDES}
@@ -445,6 +464,9 @@ class TeleopDemo(RemoteDemo):
         # The box, relative to the lift top (the grip demo's grasp, the lift at its height).
         tr = self.world_lift_at_rest()
         box = {"lt": np.linalg.inv(world_t_lift_top(tr)) @ np.array([*tr.box_pos_m, 1.0])}
+        self.say(f"box at {np.round(tr.box_pos_m, 3).tolist()} in the world, "
+                 f"{np.round(box['lt'][:3], 3).tolist()} from the lift top; base at "
+                 f"{np.round(tr.base_pose, 3).tolist()} (x, y m, yaw rad)")
 
         def targets(dz: float) -> dict[str, list[float]]:
             b = box["lt"]
@@ -452,7 +474,12 @@ class TeleopDemo(RemoteDemo):
                         * (gd.WALL_Y_M + gd.GRASP_OUTWARD_M) + float(b[1]),
                         float(b[2]) + gd.WALL_TOP_M - gd.GRASP_DEPTH_M + dz] for s in SIDES}
 
-        self._move_to(c, targets(gd.PREGRASP_HEIGHT_M), "the pre-grasp")
+        # Up first, then over: on a straight line from the home pose the open jaws' tips cross
+        # the walls' top edges a millimetre above them and drag the box along.
+        pre = targets(gd.PREGRASP_HEIGHT_M)
+        self._move_to(c, {s: [float(self.ee0[s][0][0]), float(self.ee0[s][0][1]), pre[s][2]]
+                          for s in SIDES}, "above the walls")
+        self._move_to(c, pre, "the pre-grasp")
         # The operator looks again before going down: a box nudged on the way (a jaw brushing
         # a wall) is followed, so the jaws straddle the walls where they are now.
         for _ in range(2):
@@ -531,6 +558,35 @@ class TeleopDemo(RemoteDemo):
             time.sleep(1.0 / HEADSET_HZ)
         self._show(**trig)
         time.sleep(SETTLE_S)
+
+    def _lift_mode(self, trig: dict[str, dict[str, Any]]) -> None:
+        """Both hand triggers pressed together and released: base <-> lift mode."""
+        self._show(**{s: {**trig[s], "hand_trigger": 1.0} for s in SIDES})
+        time.sleep(0.2)
+        self._show(**trig)
+        time.sleep(0.2)
+
+    def _lift_down_to(self, c: Any, height_m: float) -> None:
+        """Lift mode; the right hand trigger held until the measured lift is at ``height_m``
+        (released ``LIFT_LEAD_M`` early: it stops within that); base mode again."""
+        trig = {s: {"index_trigger": self._trigger[s]} for s in SIDES}
+        self.say(f"operator: both hand triggers (lift mode), the right one until the lift is at "
+                 f"{height_m:.3f} m, both again (base mode)")
+        self._lift_mode(trig)
+        end = time.monotonic() + 30.0
+        while True:
+            st = c.latest
+            if st is not None and st.lift is not None and (
+                    st.lift.height_m <= height_m + LIFT_LEAD_M):
+                break
+            if time.monotonic() > end:
+                raise RemoteDemoError(f"timed out after 30 s lowering the lift to {height_m} m")
+            self._show(left=trig["left"], right={**trig["right"], "hand_trigger": 1.0})
+            time.sleep(1.0 / HEADSET_HZ)
+            self._check()
+        self._show(**trig)
+        time.sleep(SETTLE_S)
+        self._lift_mode(trig)
 
     def _lower(self, c: Any) -> None:
         # The operator sees the lift enabled first (a dropout on a loaded machine: reset, enable).

@@ -64,7 +64,9 @@ def _drive(args: argparse.Namespace, latest: Any, mapper: Any, what: str,
 
     from yor_host.cli.remote import _client
 
-    say = progress(not args.json)
+    # The session's events (clutch, home, refusals) go to stderr also under --json: it is the
+    # log of a long-running command, and stdout keeps only the one JSON result.
+    say = progress(True)
     if not (args.rate_hz > 0 and args.lease_timeout > 0):
         raise CliError(f"--rate-hz {args.rate_hz} and --lease-timeout {args.lease_timeout} must "
                        "be positive")
