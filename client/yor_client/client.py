@@ -262,10 +262,14 @@ class RobotClient:
         return self.request(m.ArmJoints(**self._cmd(), arm=arm,  # type: ignore[arg-type]
                                         q=np.asarray(q, dtype=float)))
 
-    def arm_pose(self, arm: str, pos: Sequence[float], quat_wxyz: Sequence[float]) -> m.Reply:
+    def arm_pose(self, arm: str, pos: Sequence[float], quat_wxyz: Sequence[float],
+                 slack_m: float = 0.0, slack_rad: float = 0.0) -> m.Reply:
+        """The EE to a pose relative to the lift top; ``slack_m`` / ``slack_rad``: the nearest
+        pose within them is taken when the pose itself is out of reach (:class:`m.ArmPose`)."""
         return self.request(m.ArmPose(**self._cmd(), arm=arm,  # type: ignore[arg-type]
                                       pos=np.asarray(pos, dtype=float),
-                                      quat=np.asarray(quat_wxyz, dtype=float)))
+                                      quat=np.asarray(quat_wxyz, dtype=float),
+                                      slack_m=float(slack_m), slack_rad=float(slack_rad)))
 
     def arm_park(self, arm: str) -> m.Reply:
         return self.request(m.ArmPark(**self._cmd(), arm=arm))  # type: ignore[arg-type]

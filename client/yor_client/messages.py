@@ -188,12 +188,18 @@ class ArmJoints(_Command, tag="arm_joints"):
 
 class ArmPose(_Command, tag="arm_pose"):
     """End-effector target relative to the top of the lift: ``pos`` (m, (3,)), ``quat`` (wxyz,
-    (4,), normalised by the robot)."""
+    (4,), normalised by the robot). ``slack_m`` / ``slack_rad`` (default 0: exact, else
+    refused): a pose the IK cannot reach but comes within this position and this rotation of
+    is taken as the nearest pose it found (the measured EE then shows how near), not refused --
+    for a policy's or an operator's target at the edge of the arm's workspace. At most
+    ``ARM_SLACK_MAX_M`` (0.03 m) and ``ARM_SLACK_MAX_RAD`` (0.1 rad)."""
 
     SHAPES: ClassVar[dict[str, tuple[int, ...]]] = {"pos": (3,), "quat": (4,)}
     arm: Side
     pos: np.ndarray
     quat: np.ndarray
+    slack_m: float = 0.0
+    slack_rad: float = 0.0
 
 
 class ArmPark(_Command, tag="arm_park"):

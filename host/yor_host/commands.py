@@ -118,6 +118,11 @@ class ArmCommand:
     it (the joint velocity from the arm's Jacobian, a feed-forward) instead of coming to rest
     at each one; empty: the target is at rest.
 
+    A ``task`` target may carry ``slack_m`` / ``slack_rad`` > 0: a pose the IK cannot reach
+    but comes within that position and rotation of is taken as the nearest pose found, not
+    refused (at most ``ARM_SLACK_MAX_M`` / ``ARM_SLACK_MAX_RAD``, checked by the arm's
+    subsystem).
+
     A ``joint`` target may carry ``stream_s`` > 0: the sender replaces it every ``stream_s``
     seconds (the whole-body reach's joint targets, one IK step ahead), and the arm approaches
     each so as to arrive when the next is due instead of planning to rest at it
@@ -129,6 +134,8 @@ class ArmCommand:
     quat: tuple[float, ...] = ()
     twist: tuple[float, ...] = ()
     stream_s: float = 0.0
+    slack_m: float = 0.0
+    slack_rad: float = 0.0
 
     @staticmethod
     def joint(q: Sequence[float], stream_s: float = 0.0) -> ArmCommand:
@@ -136,10 +143,12 @@ class ArmCommand:
 
     @staticmethod
     def task(pos: Sequence[float], quat_wxyz: Sequence[float],
-             twist: Sequence[float] = ()) -> ArmCommand:
+             twist: Sequence[float] = (), *, slack_m: float = 0.0,
+             slack_rad: float = 0.0) -> ArmCommand:
         return ArmCommand("task", pos=tuple(float(x) for x in pos),
                           quat=tuple(float(x) for x in quat_wxyz),
-                          twist=tuple(float(x) for x in twist))
+                          twist=tuple(float(x) for x in twist),
+                          slack_m=float(slack_m), slack_rad=float(slack_rad))
 
     @staticmethod
     def park() -> ArmCommand:

@@ -27,6 +27,8 @@ EXAMPLES: list[Any] = [
     m.LiftHeight(**C, height_m=0.9), m.LiftVelocity(**C, v_mps=-0.01), m.LiftHome(**C),
     m.ArmJoints(**C, arm="left", q=np.linspace(-1, 1, 6)),
     m.ArmPose(**C, arm="right", pos=np.array([0.3, 0.1, 0.2]), quat=np.array([1.0, 0, 0, 0])),
+    m.ArmPose(**C, arm="left", pos=np.array([0.3, 0.1, 0.2]), quat=np.array([1.0, 0, 0, 0]),
+              slack_m=0.02, slack_rad=0.05),
     m.ArmPark(**C, arm="left"), m.ArmDisableParked(**C, arm="right"),
     m.ArmStiffness(**C, arm="left", kp=np.full(6, 10.0), kd=np.full(6, 0.5)),
     m.ArmHoldWorld(**C, arm="right", hold=False),

@@ -157,6 +157,51 @@ def test_controller_refuses_unreachable_task_target_and_holds(yor, ik):
     np.testing.assert_array_equal(cmd.q_des, q0)
 
 
+def _just_out_of_reach(yor: YorModel, arm: str, ctl):  # type: ignore[no-untyped-def]
+    """A pose pointing down, pushed outward from a reachable one until the IK stops short of
+    it by 2-25 mm: (pos, quat, the residual's (position m, rotation rad))."""
+    from yor_host.arm.controller import UnreachableTargetError
+
+    q0 = np.array([0.0, 1.9, -0.9, 0.0, 0.6, 0.0])
+    pos0, quat = yor.ee_pose(arm, q0)
+    out = np.array([1.0, 0.0, 0.0])
+    for d in np.arange(0.0, 0.5, 0.005):
+        ctl.hold(0.0, q0, np.zeros(6))
+        pos = np.asarray(pos0) + d * out
+        try:
+            ctl.solve_task_target(pos, quat)
+        except UnreachableTargetError as e:
+            r = e.result
+            if 0.002 < r.pos_err_m < 0.025:
+                return pos, np.asarray(quat), (r.pos_err_m, r.rot_err_rad)
+            if r.pos_err_m >= 0.025:
+                break
+    pytest.fail("no pose found 2-25 mm out of reach")
+
+
+def test_a_task_target_just_out_of_reach_is_taken_as_the_nearest_pose_within_its_slack(yor, ik):
+    """Refused when exact (the default) or when the slack is below the residual; within the
+    slack, the nearest solution found: inside the joint limits, its EE that near the target."""
+    from yor_host.arm.controller import UnreachableTargetError
+
+    ctl = _controller(yor, ik.arm)
+    pos, quat, (e_pos, e_rot) = _just_out_of_reach(yor, ik.arm, ctl)
+    q0 = np.array([0.0, 1.9, -0.9, 0.0, 0.6, 0.0])
+    ctl.hold(0.0, q0, np.zeros(6))
+    with pytest.raises(UnreachableTargetError):
+        ctl.solve_task_target(pos, quat)
+    with pytest.raises(UnreachableTargetError):  # the position within, the rotation not
+        ctl.solve_task_target(pos, quat, slack=(e_pos + 0.01, 0.0 if e_rot > 0 else -1.0))
+    with pytest.raises(UnreachableTargetError):
+        ctl.solve_task_target(pos, quat, slack=(0.5 * e_pos, math.pi))
+    r = ctl.solve_task_target(pos, quat, slack=(e_pos + 0.002, e_rot + 0.01))
+    assert not r.converged and r.pos_err_m <= e_pos + 0.002
+    assert np.all(r.q >= LO) and np.all(r.q <= HI)
+    reached, _ = yor.ee_pose(ik.arm, r.q)
+    assert float(np.linalg.norm(np.asarray(reached) - pos)) == pytest.approx(r.pos_err_m,
+                                                                            abs=1e-6)
+
+
 def test_stretched_arm_saturates_j2_feed_forward_and_the_drive_still_gives_gravity(yor):
     ctl = _controller(yor, "left")
     # A stretched pose where the model's J2 gravity exceeds the +-8 N*m field.

@@ -112,6 +112,10 @@ def test_the_held_ee_moves_against_the_fused_base_pose_and_the_hold_ends_on_requ
                     assert rt.holds.holding == ("left",)
                     c.arm_pose("left", HOME.tolist(), list(quat_down("left")))
                     assert rt.holds.holding == ()
+                    # The slack over the wire: taken within its limit, refused naming it above.
+                    c.arm_pose("left", HOME.tolist(), list(quat_down("left")), 0.02, 0.05)
+                    with pytest.raises(RefusedError, match=r"slack_m.*\[0, 0.03\] m"):
+                        c.arm_pose("left", HOME.tolist(), list(quat_down("left")), 0.5)
                     c.arm_hold_world("left")
                     c.arm_hold_world("left", False)
                     assert rt.holds.holding == ()

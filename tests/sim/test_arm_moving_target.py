@@ -14,7 +14,12 @@ import pytest
 from hil_sim.arms_demo import ArmsSim
 from yor_host.commands import ArmCommand, Source
 from yor_host.core.errors import CommandError
-from yor_host.safety.arm import TWIST_ANGULAR_MAX_RADPS, TWIST_LINEAR_MAX_MPS
+from yor_host.safety.arm import (
+    ARM_SLACK_MAX_M,
+    ARM_SLACK_MAX_RAD,
+    TWIST_ANGULAR_MAX_RADPS,
+    TWIST_LINEAR_MAX_MPS,
+)
 
 Q_HOME = (0.0, 1.2, -1.0, 0.0, 0.3, 0.0)  # in free space, clear of the table (the lift is low)
 SPEED_MPS = 0.08  # the hold demo's sideways base speed
@@ -99,3 +104,49 @@ def test_a_twist_at_its_limits_is_accepted_and_just_above_refused(sim: ArmsSim) 
                          ((0.0, 0.0, 0.0, 0.0, TWIST_ANGULAR_MAX_RADPS * 1.0001, 0.0), "angular")):
         with pytest.raises(CommandError, match=field):
             sim.subs["left"].check(ArmCommand.task(target, quat, twist))
+
+
+@pytest.mark.parametrize(("slack", "field", "limit"), [
+    ((math.nan, 0.0), "slack_m", "finite"),
+    ((0.0, math.inf), "slack_rad", "finite"),
+    ((-0.001, 0.0), "slack_m", f"[0, {ARM_SLACK_MAX_M}] m"),
+    ((ARM_SLACK_MAX_M * 1.0001, 0.0), "slack_m", f"[0, {ARM_SLACK_MAX_M}] m"),
+    ((0.0, ARM_SLACK_MAX_RAD * 1.0001), "slack_rad", f"[0, {ARM_SLACK_MAX_RAD}] rad"),
+])
+def test_a_bad_slack_is_refused_naming_the_field_and_the_limit(
+        sim: ArmsSim, slack: tuple[float, float], field: str, limit: str) -> None:
+    home, quat = _home_pose(sim)
+    sim.subs["left"].check(ArmCommand.task(home.tolist(), quat, slack_m=ARM_SLACK_MAX_M,
+                                           slack_rad=ARM_SLACK_MAX_RAD))
+    with pytest.raises(CommandError) as e:
+        sim.subs["left"].check(ArmCommand.task(home.tolist(), quat, slack_m=slack[0],
+                                               slack_rad=slack[1]))
+    assert field in str(e.value) and limit in str(e.value), str(e.value)
+
+
+def test_a_target_just_out_of_reach_moves_the_arm_only_with_slack(sim: ArmsSim) -> None:
+    """Through the supervisor on the emulated PiPER: refused exact (nothing moves); with a slack
+    above its residual, accepted, and the true EE comes to rest that near the target."""
+    _home(sim)
+    home, quat = _home_pose(sim)
+    sub = sim.subs["left"]
+    target = None
+    for d in np.arange(0.0, 0.6, 0.01):  # pushed out along the arm's reach
+        pos = (home + d * np.array([1.0, 0.0, 0.0])).tolist()
+        try:
+            sub.check(ArmCommand.task(pos, quat))
+        except CommandError as e:
+            if "not reachable" in str(e):
+                target = pos
+                break
+    assert target is not None, "no unreachable pose found ahead of home"
+    q_before = sim.world.q("left").copy()
+    with pytest.raises(CommandError, match="not reachable"):
+        sim.sup.submit(Source.TELEOP, "arm_left", ArmCommand.task(target, quat), sim.t)
+    cmd = ArmCommand.task(target, quat, slack_m=ARM_SLACK_MAX_M, slack_rad=ARM_SLACK_MAX_RAD)
+    sim.sup.submit(Source.TELEOP, "arm_left", cmd, sim.t)
+    for _ in range(round(4.0 / sim.period)):
+        sim.tick({"left": cmd})
+    assert np.max(np.abs(sim.world.q("left") - q_before)) > 0.05  # it went
+    err = float(np.linalg.norm(sim.ee_true("left")[0] - np.asarray(target)))
+    assert 0.001 < err < ARM_SLACK_MAX_M + 0.003, err

@@ -636,7 +636,8 @@ def _supervisor_command(req: m.Request) -> tuple[str, Any]:
         return f"arm_{req.arm}", ArmCommand.joint([float(x) for x in req.q])
     if isinstance(req, m.ArmPose):
         return f"arm_{req.arm}", ArmCommand.task([float(x) for x in req.pos],
-                                                 [float(x) for x in req.quat])
+                                                 [float(x) for x in req.quat],
+                                                 slack_m=req.slack_m, slack_rad=req.slack_rad)
     if isinstance(req, m.ArmPark):
         return f"arm_{req.arm}", ArmCommand.park()
     if isinstance(req, m.ArmDisableParked):

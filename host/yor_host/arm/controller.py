@@ -210,9 +210,12 @@ class ArmController:
         self.mode = Mode.TRACK
 
     def solve_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike, *,
-                          fine: bool = False) -> IKResult:
+                          fine: bool = False, slack: tuple[float, float] = (0.0, 0.0)
+                          ) -> IKResult:
         """IK for an EE pose relative to the lift top; the last target asked for (or the held
-        pose) seeds it, then `ik_seeds`. Raises UnreachableTargetError when no seed converges.
+        pose) seeds it, then `ik_seeds`. Raises UnreachableTargetError when no seed converges
+        and the best solution's residual is beyond ``slack`` (position m, rotation rad): within
+        it, that nearest solution is returned (``converged`` False, its residual in the result).
 
         ``fine``: for a target streamed along a path (a few mm from the last), solved to a tenth
         of the tolerances (`FINE_TOLERANCE`) so that the solutions follow the path instead of
@@ -247,7 +250,8 @@ class ArmController:
                 break
         assert best is not None
         self._last_ik = best
-        if not best.converged:
+        if not best.converged and not (best.pos_err_m <= slack[0]
+                                       and best.rot_err_rad <= slack[1]):
             raise UnreachableTargetError(self.arm, best)
         return best
 

@@ -122,8 +122,11 @@ class Executor:
 
     def __init__(self, client: Any, world: SE2, *, grip_current_ma: float,
                  parts: Sequence[str] | None = None,
-                 gripper_travel_rad: tuple[float, float] | None = None) -> None:
+                 gripper_travel_rad: tuple[float, float] | None = None,
+                 arm_slack: tuple[float, float] = (0.0, 0.0)) -> None:
         self.client = client
+        #: each ``arm_pose``'s ``slack_m`` and ``slack_rad`` (default: exact, else refused)
+        self.arm_slack = arm_slack
         self.world = world
         self.grip_current_ma = float(grip_current_ma)
         #: (``arms.gripper_closed_rad``, ``arms.gripper_open_rad``): a gripper target within
@@ -175,7 +178,7 @@ class Executor:
             if f"arm_{side}" in self.parts:
                 pos, quat = cmd.arm_pose[side]
                 send(f"arm_{side}.ee", f"arm_pose {side}", c.arm_pose, side, pos.tolist(),
-                     quat.tolist())
+                     quat.tolist(), *self.arm_slack)
             if f"gripper_{side}" in self.parts:
                 g = cmd.gripper_rad[side]
                 send(f"gripper_{side}.position_rad", f"gripper {side}", c.gripper, side, g,

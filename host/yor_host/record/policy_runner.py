@@ -20,8 +20,11 @@ measured states in the 19-D layout (the base in the run's world frame: the odome
 it started; during the first steps the oldest is repeated to fill it), their stamps, the task
 text, the environment (``environment()`` when the observation is sent: (E,), or None), no
 images -- and executes the 19-D action chunks it answers through
-:class:`yor_host.record.execute.Executor`. Overlap, the silent server's hold and the refusal of
-bad chunks: :mod:`yor_host.cli.policy`'s docstring (the behaviour is the command's).
+:class:`yor_host.record.execute.Executor`, each EE target with ``arm_slack``
+(``POLICY_ARM_SLACK``: a learned target a little beyond the arm's reach with its EE pointing
+down, as near a grasp, goes to the nearest pose the IK finds instead of being refused).
+Overlap, the silent server's hold and the refusal of bad chunks: :mod:`yor_host.cli.policy`'s
+docstring (the behaviour is the command's).
 
 Events go to ``on_event(obj, text)``: ``obj`` a dict with ``event`` = ``hold``, ``resumed``,
 ``chunk_refused``, ``late_chunk``, ``refused`` (the command's ``--json`` line), ``text`` its
@@ -37,7 +40,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
@@ -46,6 +49,10 @@ from yor_host.kinematics.se2 import SE2
 from yor_host.record import RecordError
 
 __all__ = ["EventFn", "NoPartsError", "PolicyRunner", "percentile_ms", "summary_text"]
+
+#: The EE targets' slack under a policy (position m, rotation rad; the runtime's limits are 0.03 m
+#: and 0.1 rad): within it, the nearest pose the IK finds is taken for an unreachable target.
+POLICY_ARM_SLACK: Final[tuple[float, float]] = (0.02, math.radians(3.0))
 
 EventFn = Callable[[dict[str, Any], str], None]
 EnvironmentFn = Callable[[], "npt.ArrayLike | None"]
@@ -86,8 +93,10 @@ class PolicyRunner:
                  state_timeout_s: float = 2.0,
                  environment: EnvironmentFn | None = None,
                  environment_names: Sequence[str] = (),
-                 on_event: EventFn | None = None) -> None:
+                 on_event: EventFn | None = None,
+                 arm_slack: tuple[float, float] = POLICY_ARM_SLACK) -> None:
         self.client = client
+        self.arm_slack = arm_slack
         self.pc = policy_client
         self.source = source
         self.task = task
@@ -134,7 +143,8 @@ class PolicyRunner:
         self.client.acquire(self.source, parts)
         self._world = world
         self._executor = Executor(self.client, world, grip_current_ma=self.grip_current_ma,
-                                  gripper_travel_rad=self.gripper_travel_rad)
+                                  gripper_travel_rad=self.gripper_travel_rad,
+                                  arm_slack=self.arm_slack)
 
     def run(self, duration_s: float | None = None,
             stop: Callable[[], bool] | None = None) -> dict[str, Any]:

@@ -52,6 +52,11 @@ TWIST_ANGULAR_MAX_RADPS = 3.0
 # A streamed joint target's period (ArmCommand.stream_s) at most [project choice]: a stream
 # slower than 1 Hz is a sequence of targets, each better planned to rest.
 STREAM_S_MAX = 1.0
+# A task target's slack (ArmCommand.slack_m / slack_rad: the nearest pose the IK finds within it
+# is taken for an unreachable one) at most [project choice: a few centimetres at the workspace's
+# edge, where a policy's or an operator's target lands; a target farther out is refused].
+ARM_SLACK_MAX_M = 0.03
+ARM_SLACK_MAX_RAD = 0.1
 # The frames a feedback sample stands for: joint angles and motor speeds (what the law uses).
 _STAMP_IDS = (*GROUPS["joints"], *GROUPS["high_speed"])
 
@@ -73,7 +78,8 @@ class ArmControl(Protocol):
     def trajectory_done(self) -> bool: ...
 
     def solve_task_target(self, pos: npt.ArrayLike, quat_wxyz: npt.ArrayLike, *,
-                          fine: bool = False) -> _TaskSolution: ...
+                          fine: bool = False, slack: tuple[float, float] = (0.0, 0.0)
+                          ) -> _TaskSolution: ...
 
     def set_joint_target(self, q_target: npt.ArrayLike, qd_target: npt.ArrayLike | None = None,
                          *, check_path: Callable[[np.ndarray], str] | None = None) -> None: ...
@@ -180,9 +186,15 @@ class ArmSubsystem:
             for nm, v in [*(("pos", x) for x in command.pos), *(("quat", x) for x in command.quat)]:
                 command_number(self.name, nm, v)
             self._check_twist(command.twist)
+            for nm, v, hi, unit in (("slack_m", command.slack_m, ARM_SLACK_MAX_M, "m"),
+                                    ("slack_rad", command.slack_rad, ARM_SLACK_MAX_RAD, "rad")):
+                command_number(self.name, nm, v)
+                if not 0.0 <= v <= hi:
+                    raise CommandError(self.name, nm, v, f"must be within [0, {hi}] {unit}")
             try:
-                res = self.controller.solve_task_target(command.pos, command.quat,
-                                                        fine=bool(command.twist))
+                res = self.controller.solve_task_target(
+                    command.pos, command.quat, fine=bool(command.twist),
+                    slack=(command.slack_m, command.slack_rad))
             except UnreachableError as e:
                 raise CommandError(self.name, "target", command.pos,
                                    f"not reachable: IK residual {e.pos_err_m * 1000:.1f} mm / "
