@@ -145,6 +145,33 @@ def test_bad_limits_are_refused_naming_the_field() -> None:
         TeleopLimits(base_speed_mps=float("nan"))
     with pytest.raises(ValueError, match="trigger_open"):
         TeleopLimits(trigger_open=0.6, trigger_close=0.5)
+    with pytest.raises(ValueError, match="arm_slack_m"):
+        TeleopLimits(arm_slack_m=-0.01)
+    with pytest.raises(ValueError, match="arm_slack_rad"):
+        TeleopLimits(arm_slack_rad=float("inf"))
+
+
+def test_a_tracked_ee_target_carries_the_limits_slack_and_the_home_pose_none() -> None:
+    """Past the arm's reach a dragged target goes to the nearest pose (``arm_pose``'s slack);
+    the home pose is sent exact."""
+    from yor_client.teleop.mapping import ArmIntent, Intent
+    from yor_client.teleop.session import TeleopSession
+
+    class Client:
+        def __init__(self) -> None:
+            self.sent: list[tuple[str, tuple[object, ...]]] = []
+
+        def __getattr__(self, name: str):  # type: ignore[no-untyped-def]
+            return lambda *a, **k: self.sent.append((name, a))
+
+    c = Client()
+    lim = TeleopLimits(arm_slack_m=0.015, arm_slack_rad=0.04)
+    session = TeleopSession(c, "quest", ["arm_left"], limits=lim)
+    pos, quat = (0.3, 0.2, -0.1), (0.0, 1.0, 0.0, 0.0)
+    session.apply(Intent(live=True, arms={"left": ArmIntent("track", pos, quat)}))
+    session.apply(Intent(live=True, arms={"left": ArmIntent("home", pos, quat)}))
+    poses = [a for name, a in c.sent if name == "arm_pose"]
+    assert poses == [("left", list(pos), list(quat), 0.015, 0.04), ("left", list(pos), list(quat))]
 
 
 def test_the_loop_steps_on_a_frames_arrival_not_at_its_next_tick() -> None:

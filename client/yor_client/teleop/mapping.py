@@ -68,7 +68,10 @@ class TeleopLimits:
     Defaults: the base at 0.25 m/s (the teleop speed of YOR's paper) and 0.6 rad/s, the lift at
     35 mm/s (its speed), the jaw limits and grip current of ``config/robot.toml``'s ``[arms]``,
     the EE homes 0.30 m ahead of the lift top, 0.25 m to each side, 10 cm below, pointing down
-    (chosen in the model: a 10 cm cube around it reachable without touching the park rests)."""
+    (chosen in the model: a 10 cm cube around it reachable without touching the park rests).
+    ``arm_slack_m`` / ``arm_slack_rad``: an EE target the operator drags a little past the arm's
+    reach goes to the nearest pose within them (``arm_pose``'s slack) instead of stopping the
+    arm at the last reachable one."""
 
     base_speed_mps: float = 0.25
     base_yaw_rate_radps: float = 0.6
@@ -81,6 +84,8 @@ class TeleopLimits:
     gripper_closed_rad: float = -0.1
     grip_current_ma: float = 600.0
     stale_s: float = 0.1
+    arm_slack_m: float = 0.02
+    arm_slack_rad: float = math.radians(3.0)
     home_pos_m: dict[str, tuple[float, float, float]] = field(default_factory=lambda: {
         "left": (0.30, 0.25, -0.10), "right": (0.30, -0.25, -0.10)})
 
@@ -94,6 +99,10 @@ class TeleopLimits:
             v = getattr(self, name)
             if not (math.isfinite(v) and 0 < v <= 1):
                 raise ValueError(f"teleop limits: {name} = {v!r} must be in (0, 1]")
+        for name in ("arm_slack_m", "arm_slack_rad"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"teleop limits: {name} = {v!r} must be a number >= 0")
         if not 0 <= self.deadzone < 1:
             raise ValueError(f"teleop limits: deadzone = {self.deadzone!r} must be in [0, 1)")
         if self.trigger_open > self.trigger_close:

@@ -140,7 +140,8 @@ class TeleopSession:
                 continue
             if arm.mode == "track":
                 self._tracking.add(side)
-                self._send(name, c.arm_pose, side, list(arm.pos), list(arm.quat))
+                self._send(name, c.arm_pose, side, list(arm.pos), list(arm.quat),
+                           self.limits.arm_slack_m, self.limits.arm_slack_rad)
             elif arm.mode == "home":
                 self._tracking.discard(side)
                 self._send(name, c.arm_pose, side, list(arm.pos), list(arm.quat))
