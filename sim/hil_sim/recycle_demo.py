@@ -219,6 +219,12 @@ class RecycleExpert:
                                                          - self.arms[s][0])) < tol
                    for s in self.arms)
 
+    def _how_far(self, st: Any) -> str:
+        """Each EE's distance from its target, as the failure says it."""
+        far = [f"{s} EE {1000.0 * float(np.linalg.norm(np.asarray(st.arms[s].ee_pos) - p)):.1f} mm"
+               for s, (p, _) in self.arms.items() if s in st.arms]
+        return f" ({', '.join(far)} from its target)" if far else ""
+
     def _base_at(self, st: Any, world: SE2, target: SE2, tol_m: float, tol_rad: float) -> bool:
         if st.base is None:
             return False
@@ -246,7 +252,8 @@ class RecycleExpert:
             el = t - ph.started_s
             if not self._finished(ph.name, el, st, world):
                 if el > ph.timeout_s:
-                    self.failed = f"{ph.name}: not done within {ph.timeout_s:g} s"
+                    self.failed = (f"{ph.name}: not done within {ph.timeout_s:g} s"
+                                   + self._how_far(st))
                 break
             self.k += 1
             if self.k == len(self.phases):
