@@ -57,7 +57,13 @@ import numpy.typing as npt
 
 from hil_sim import recycle_scene as rs
 from hil_sim.remote_demo import LIFT_GRASP_M, SUPERVISED, RemoteDemo
-from hil_sim.remote_procs import RemoteDemoError, acquire, quat_down, world_t_lift_top
+from hil_sim.remote_procs import (
+    RemoteDemoError,
+    acquire,
+    ee_distances,
+    quat_down,
+    world_t_lift_top,
+)
 from yor_host.kinematics.se2 import SE2
 
 FloatArray = npt.NDArray[np.float64]
@@ -219,12 +225,6 @@ class RecycleExpert:
                                                          - self.arms[s][0])) < tol
                    for s in self.arms)
 
-    def _how_far(self, st: Any) -> str:
-        """Each EE's distance from its target, as the failure says it."""
-        far = [f"{s} EE {1000.0 * float(np.linalg.norm(np.asarray(st.arms[s].ee_pos) - p)):.1f} mm"
-               for s, (p, _) in self.arms.items() if s in st.arms]
-        return f" ({', '.join(far)} from its target)" if far else ""
-
     def _base_at(self, st: Any, world: SE2, target: SE2, tol_m: float, tol_rad: float) -> bool:
         if st.base is None:
             return False
@@ -252,8 +252,8 @@ class RecycleExpert:
             el = t - ph.started_s
             if not self._finished(ph.name, el, st, world):
                 if el > ph.timeout_s:
-                    self.failed = (f"{ph.name}: not done within {ph.timeout_s:g} s"
-                                   + self._how_far(st))
+                    self.failed = (f"{ph.name}: not done within {ph.timeout_s:g} s "
+                                   f"({ee_distances(st, self.arms)})")
                 break
             self.k += 1
             if self.k == len(self.phases):
@@ -436,8 +436,7 @@ class RecycleEpisode(RemoteDemo):
         expert = RecycleExpert(grasp, env, float(st0.lift.height_m), hold)
         world = odom_pose(st0) or SE2()
         ex = Executor(c, world, grip_current_ma=self.cfg.arms.grip_current_ma,
-                      gripper_travel_rad=(self.cfg.arms.gripper_closed_rad,
-                                          self.cfg.arms.gripper_open_rad))
+                      gripper_travel_rad=self.cfg.arms.gripper_travel_rad)
         rec = Recorder(fps=FPS, extra={ENVIRONMENT_KEY: len(ENVIRONMENT_NAMES)})
         period = 1.0 / FPS
         t0 = time.monotonic()
@@ -770,8 +769,7 @@ def _trial(i: int, scene_seed: int, url: str, say: Callable[[str], None], keep: 
             try:
                 operator.__enter__()
                 runner = runner_cls(c, pc, task=TASK, grip_current_ma=ep.cfg.arms.grip_current_ma,
-                                    gripper_travel_rad=(ep.cfg.arms.gripper_closed_rad,
-                                                        ep.cfg.arms.gripper_open_rad),
+                                    gripper_travel_rad=ep.cfg.arms.gripper_travel_rad,
                                     environment=lambda: env,
                                     environment_names=list(ENVIRONMENT_NAMES),
                                     on_event=lambda _obj, text: say(f"trial {i}: {text}"))

@@ -223,6 +223,20 @@ def world_t_lift_top(tr: Any, side: str = "left") -> np.ndarray:
     return out
 
 
+def ee_distances(st: Any, targets: Any) -> str:
+    """How far each arm's measured EE (a runtime state) is from its target (``targets``: side ->
+    position, or (position, quaternion)), as a timed-out wait says it."""
+    out = []
+    for s, t in targets.items():
+        p = t[0] if len(t) == 2 else t  # (position, quaternion), or a (3,) position
+        if s not in st.arms:
+            out.append(f"{s} arm not reported")
+        else:
+            d = float(np.linalg.norm(np.asarray(st.arms[s].ee_pos) - np.asarray(p)))
+            out.append(f"{s} EE {1000.0 * d:.1f} mm from its target")
+    return ", ".join(out)
+
+
 def quat_down(side: str) -> list[float]:
     """EE z down, EE x outward (+y for the left arm), as wxyz in the lift_top frame."""
     from hil_sim.grip_demo import _quat_down

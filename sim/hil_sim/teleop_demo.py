@@ -59,7 +59,7 @@ from yor_client.teleop.quest import TOPIC, H, QuestFrame, QuestHand, format_ques
 from hil_sim import grip_demo as gd
 from hil_sim.hold_demo import ARM_FEEDBACK_TIMEOUT_S, arm_timeout_template
 from hil_sim.remote_demo import LIFT_GRASP_M, RemoteDemo, _cleanup, _sigterm_raises
-from hil_sim.remote_procs import RemoteDemoError, world_t_lift_top
+from hil_sim.remote_procs import RemoteDemoError, ee_distances, world_t_lift_top
 
 __all__ = ["MitWatch", "ScriptedHeadset", "TeleopResult", "controller_offset", "operator_hand",
            "run_teleop_demo", "teleop_lines"]
@@ -357,15 +357,8 @@ class TeleopDemo(RemoteDemo):
                                                              - targets[s])) < tol_m
                        for s in SIDES)
 
-        def far(st: Any) -> str:
-            def one(s: str) -> str:
-                if s not in st.arms:
-                    return f"{s} arm not reported"
-                d = float(np.linalg.norm(np.asarray(st.arms[s].ee_pos) - targets[s]))
-                return f"{s} EE {1000.0 * d:.1f} mm away"
-            return ", ".join(one(s) for s in SIDES)
-
-        self._wait(c, at, 30.0, f"both EEs at {what}", need=NEED, describe=far)
+        self._wait(c, at, 30.0, f"both EEs at {what}", need=NEED,
+                   describe=lambda st: ee_distances(st, targets))
         time.sleep(SETTLE_S)
         assert self.truth is not None
         tr = self.truth.next()

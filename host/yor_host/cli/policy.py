@@ -101,7 +101,7 @@ def cmd_policy_run(args: argparse.Namespace) -> int:
                 client, pc, source=args.source, task=args.task, chunk=args.chunk,
                 context=args.context, rate_hz=args.rate, server_timeout_s=args.server_timeout,
                 allow_missing=args.allow_missing, grip_current_ma=cfg.arms.grip_current_ma,
-                gripper_travel_rad=(cfg.arms.gripper_closed_rad, cfg.arms.gripper_open_rad),
+                gripper_travel_rad=cfg.arms.gripper_travel_rad,
                 state_timeout_s=max(args.timeout, 2.0),
                 on_event=lambda obj, text: _say(args, obj, text))
             try:

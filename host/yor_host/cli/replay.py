@@ -109,7 +109,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         world = odom_pose(s) or SE2()
         client.acquire(args.source, parts)
         ex = Executor(client, world, grip_current_ma=cfg.arms.grip_current_ma,
-                      gripper_travel_rad=(cfg.arms.gripper_closed_rad, cfg.arms.gripper_open_rad))
+                      gripper_travel_rad=cfg.arms.gripper_travel_rad)
         try:
             for a in actions:
                 ex.commands(a)  # every action readable before anything moves

@@ -84,6 +84,11 @@ class ArmsConfig:
     def kd(self) -> tuple[float, ...]:
         return tuple(getattr(self, f"kd_j{i}_nm_s_per_rad") for i in range(1, 7))
 
+    @property
+    def gripper_travel_rad(self) -> tuple[float, float]:
+        """(``gripper_closed_rad``, ``gripper_open_rad``): the jaw's commanded travel."""
+        return self.gripper_closed_rad, self.gripper_open_rad
+
 
 
 
